@@ -1,0 +1,1 @@
+"""ptz-coverage: the per-drone companion application and its pure coverage engine."""

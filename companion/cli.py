@@ -1,0 +1,41 @@
+"""The ``ptzcov`` command line: one entry point, a sub-command per job (DESIGN §6).
+
+Sub-commands live next to the code they drive and are imported only when used, so ``ptzcov --help``
+stays fast and a missing optional piece cannot break unrelated commands.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import click
+
+# name -> (module, attribute, one-line help)
+_COMMANDS: dict[str, tuple[str, str, str]] = {
+    "eval": ("companion.eval_cli", "eval_command", "Cost, gradients, footprints and coverage of a scenario."),
+    "sitl": ("sitl_mock.cli", "sitl", "The MAVLink vehicle model: N PX4 or ArduPilot vehicles."),
+}
+
+
+class _LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(_COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in _COMMANDS:
+            return None
+        module_name, attr, _ = _COMMANDS[cmd_name]
+        command: Any = getattr(importlib.import_module(module_name), attr)
+        return command  # type: ignore[no-any-return]
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, _COMMANDS[name][2]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="ptz-coverage")
+def main() -> None:
+    """ptz-coverage: distributed PTZ-camera coverage control for drone swarms."""
