@@ -15,6 +15,7 @@ import click
 _COMMANDS: dict[str, tuple[str, str, str]] = {
     "eval": ("companion.eval_cli", "eval_command", "Cost, gradients, footprints and coverage of a scenario."),
     "sitl": ("sitl_mock.cli", "sitl", "The MAVLink vehicle model: N PX4 or ArduPilot vehicles."),
+    "sim": ("companion.sim_cli", "sim_command", "The whole swarm on this machine (or --kinematic, in-process)."),
 }
 
 

@@ -1,0 +1,131 @@
+"""Convex polygons with labelled edges, clipped by half-planes.
+
+The coverage integrals live on *cells*: convex pieces of the region seen by one fixed set of cameras.
+Cells are cut out of convex pieces of Q by the cameras' half-planes, and every edge remembers which line
+made it (a camera's face k, or the region's own boundary), so that the gradient's boundary integrals can
+run over exactly the edges where a camera's footprint boundary lies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry import Polygon
+
+FloatArray = NDArray[np.float64]
+
+#: Edge label of a boundary that does not move with any camera (∂Q, a density piece's edge).
+FIXED_EDGE = -1
+
+_AREA_EPS = 1e-10
+
+
+@dataclass(frozen=True)
+class ConvexCell:
+    """A convex polygon, counter-clockwise; ``labels[j]`` names the line of the edge vertices[j] -> [j+1].
+
+    Labels are ``4 * camera + face`` for a camera's face (0–3), or FIXED_EDGE.
+    """
+
+    vertices: tuple[tuple[float, float], ...]
+    labels: tuple[int, ...]
+
+
+def clip(cell: ConvexCell, a: tuple[float, float], b: float, label: int) -> ConvexCell | None:
+    """The part of ``cell`` with a·q ≤ b (None if empty). New edges along the line get ``label``."""
+    ax, ay = a
+    verts = cell.vertices
+    s = [ax * x + ay * y - b for x, y in verts]
+    if max(s) <= 0.0:
+        return cell
+    if min(s) >= 0.0:
+        return None
+    out_v: list[tuple[float, float]] = []
+    out_l: list[int] = []
+    n = len(verts)
+    for j in range(n):
+        k = j + 1 if j + 1 < n else 0
+        sp, sq = s[j], s[k]
+        if sp <= 0.0:
+            out_v.append(verts[j])
+            out_l.append(cell.labels[j])
+            if sq > 0.0:
+                t = sp / (sp - sq)
+                px, py = verts[j]
+                qx, qy = verts[k]
+                out_v.append((px + t * (qx - px), py + t * (qy - py)))
+                out_l.append(label)
+        elif sq <= 0.0:
+            t = sp / (sp - sq)
+            px, py = verts[j]
+            qx, qy = verts[k]
+            out_v.append((px + t * (qx - px), py + t * (qy - py)))
+            out_l.append(cell.labels[j])
+    if len(out_v) < 3 or _area(out_v) < _AREA_EPS:
+        return None
+    return ConvexCell(tuple(out_v), tuple(out_l))
+
+
+def _area(verts: list[tuple[float, float]] | tuple[tuple[float, float], ...]) -> float:
+    total = 0.0
+    n = len(verts)
+    for j in range(n):
+        x0, y0 = verts[j]
+        x1, y1 = verts[(j + 1) % n]
+        total += x0 * y1 - x1 * y0
+    return 0.5 * total
+
+
+def cell_area(cell: ConvexCell) -> float:
+    """Area in m²."""
+    return _area(cell.vertices)
+
+
+def split_by_convex(
+    cell: ConvexCell, halfplanes: list[tuple[tuple[float, float], float, int]]
+) -> tuple[ConvexCell | None, list[ConvexCell]]:
+    """Split ``cell`` into its part inside the convex set ∩{a·q ≤ b} and convex parts outside it."""
+    outside: list[ConvexCell] = []
+    rest: ConvexCell | None = cell
+    for a, b, label in halfplanes:
+        if rest is None:
+            break
+        out_part = clip(rest, (-a[0], -a[1]), -b, label)
+        if out_part is not None:
+            outside.append(out_part)
+        rest = clip(rest, a, b, label)
+    return rest, outside
+
+
+def cell_from_polygon(polygon: Polygon) -> ConvexCell:
+    """A convex shapely polygon as a ConvexCell with fixed edges."""
+    coords = list(shapely.geometry.polygon.orient(polygon, 1.0).exterior.coords)[:-1]
+    verts = tuple((float(x), float(y)) for x, y in coords)
+    return ConvexCell(verts, (FIXED_EDGE,) * len(verts))
+
+
+def convex_pieces(polygon: Polygon) -> list[Polygon]:
+    """A simple polygon as convex pieces: itself if convex, else its constrained Delaunay triangles."""
+    if polygon.is_empty:
+        return []
+    if abs(polygon.convex_hull.area - polygon.area) <= 1e-9 * max(polygon.area, 1.0):
+        return [polygon]
+    triangles = shapely.constrained_delaunay_triangles(polygon)
+    return [t for t in shapely.get_parts(triangles) if t.area > _AREA_EPS]
+
+
+def fan_triangles(cells: list[ConvexCell]) -> tuple[FloatArray, NDArray[np.intp]]:
+    """Fan triangulation of convex cells: triangles (T, 3, 2) and the cell index of each."""
+    tris: list[tuple[tuple[float, float], ...]] = []
+    owner: list[int] = []
+    for index, cell in enumerate(cells):
+        v = cell.vertices
+        for j in range(1, len(v) - 1):
+            tris.append((v[0], v[j], v[j + 1]))
+            owner.append(index)
+    if not tris:
+        return np.empty((0, 3, 2)), np.empty(0, dtype=np.intp)
+    return np.asarray(tris, dtype=float), np.asarray(owner, dtype=np.intp)
