@@ -242,7 +242,8 @@ def _contour_region(value: Evaluator, region: Polygon, threshold: float, spacing
     gen = contourpy.contour_generator(
         xs, ys, z, fill_type=contourpy.FillType.OuterOffset, line_type=contourpy.LineType.Separate
     )
-    points_list, offsets_list = gen.filled(threshold, np.inf)
+    filled: Any = gen.filled(threshold, np.inf)
+    points_list, offsets_list = filled[0], filled[1]
     polys = []
     for pts, offs in zip(points_list, offsets_list, strict=True):
         rings = [pts[offs[k] : offs[k + 1]] for k in range(len(offs) - 1)]

@@ -14,7 +14,6 @@ Every failure is one :class:`DensityError` naming the file and the field; nothin
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +60,7 @@ def load_density_file(path: str | Path, origin: Origin | None = None) -> Density
         raise DensityError(source, "", f"is not UTF-8 text: {exc}") from None
     except json.JSONDecodeError as exc:
         raise DensityError(source, "", f"is not valid JSON: line {exc.lineno} column {exc.colno}: {exc.msg}") from None
-    if isinstance(data, dict) and data.get("type") == "FeatureCollection" or suffix == ".geojson":
+    if (isinstance(data, dict) and data.get("type") == "FeatureCollection") or suffix == ".geojson":
         return parse_geojson(data, source, origin)
     return parse_density_table(data, source, "", origin, path.parent)
 
@@ -77,7 +76,7 @@ def parse_density_table(
             if k not in ("gaussian", "polygon", "file"):
                 raise fields.fail(k, "is not a known key (use gaussian, polygon or file)")
         raise DensityError(
-            source, path or "density", "must give exactly one of gaussian, polygon or file" +
+            source, path, "must give exactly one of gaussian, polygon or file" +
             (f" (got {', '.join(kinds)})" if kinds else " (the map is empty)")
         )
     kind = kinds[0]
@@ -172,7 +171,9 @@ def parse_geojson(data: Any, source: str, origin: Origin | None) -> PolygonDensi
                 xs, ys = [], []
                 for lon, lat in list(lonlat.exterior.coords)[:-1]:
                     if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-                        raise DensityError(source, f"{ring_key}[{r_index}]", f"[{lon}, {lat}] is not a longitude/latitude")
+                        raise DensityError(
+                            source, f"{ring_key}[{r_index}]", f"[{lon}, {lat}] is not a longitude/latitude"
+                        )
                     e, n, _ = pymap3d.geodetic2enu(lat, lon, alt0, lat0, lon0, alt0)
                     xs.append(float(e))
                     ys.append(float(n))

@@ -101,7 +101,8 @@ class Fields:
     def done(self) -> None:
         unknown = sorted(set(self.table) - self._seen)
         if unknown:
-            raise self.fail(unknown[0], "is not a known key" + (f" (also: {', '.join(unknown[1:])})" if unknown[1:] else ""))
+            also = f" (also: {', '.join(unknown[1:])})" if unknown[1:] else ""
+            raise self.fail(unknown[0], "is not a known key" + also)
 
 
 def check_number(

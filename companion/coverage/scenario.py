@@ -300,7 +300,9 @@ def _limits(f: Fields | None, base: Limits) -> Limits:
     limits = Limits(
         max_speed_m_s=f.number("max_speed_m_s", base.max_speed_m_s, positive=True),
         max_climb_m_s=f.number("max_climb_m_s", base.max_climb_m_s, positive=True),
-        max_yaw_rate_rad_s=math.radians(f.number("max_yaw_rate_deg_s", math.degrees(base.max_yaw_rate_rad_s), positive=True)),
+        max_yaw_rate_rad_s=math.radians(
+            f.number("max_yaw_rate_deg_s", math.degrees(base.max_yaw_rate_rad_s), positive=True)
+        ),
         max_gimbal_rate_rad_s=math.radians(
             f.number("max_gimbal_rate_deg_s", math.degrees(base.max_gimbal_rate_rad_s), positive=True)
         ),
@@ -315,9 +317,9 @@ def _limits(f: Fields | None, base: Limits) -> Limits:
         raise f.fail("altitude_m", "the lower altitude limit must be above the ground (> 0)")
     if limits.focal_mm[0] <= 0:
         raise f.fail("focal_mm", "focal lengths must be positive")
-    if not (-90 < math.degrees(limits.pan_rad[0]) and math.degrees(limits.pan_rad[1]) < 90):
+    if not (math.degrees(limits.pan_rad[0]) > -90 and math.degrees(limits.pan_rad[1]) < 90):
         raise f.fail("pan_deg", "pan limits must lie within (-90, 90) degrees")
-    if not (-90 < math.degrees(limits.tilt_rad[0]) and math.degrees(limits.tilt_rad[1]) < 90):
+    if not (math.degrees(limits.tilt_rad[0]) > -90 and math.degrees(limits.tilt_rad[1]) < 90):
         raise f.fail("tilt_deg", "tilt limits must lie within (-90, 90) degrees")
     f.done()
     return limits
