@@ -166,11 +166,11 @@ class CoverageProblem:
         """Gradient and shares of one drone from its camera and its neighbours' (any; those whose
         footprints cannot overlap are skipped)."""
         own_prep = _Prepared(own, 0, self._clip_box)
-        others = [
-            p
-            for p in (_Prepared(n, k + 1, self._clip_box) for k, n in enumerate(neighbours))
-            if own_prep.overlaps_bbox(p)
-        ]
+        others: list[_Prepared] = []
+        for n in neighbours:
+            candidate = _Prepared(n, len(others) + 1, self._clip_box)
+            if own_prep.overlaps_bbox(candidate):
+                others.append(candidate)
         cams = [own_prep, *others]
         cells = self._cells(own_prep, others)
         return self._integrate(cams, cells)

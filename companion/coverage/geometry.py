@@ -88,9 +88,17 @@ def split_by_convex(
     cell: ConvexCell, halfplanes: list[tuple[tuple[float, float], float, int]]
 ) -> tuple[ConvexCell | None, list[ConvexCell]]:
     """Split ``cell`` into its part inside the convex set ∩{a·q ≤ b} and convex parts outside it."""
+    cutting = []
+    for halfplane in halfplanes:
+        (ax, ay), b, _ = halfplane
+        s = [ax * x + ay * y - b for x, y in cell.vertices]
+        if min(s) >= 0.0:
+            return None, [cell]  # wholly outside one half-plane: the common case for far cells
+        if max(s) > 0.0:
+            cutting.append(halfplane)
     outside: list[ConvexCell] = []
     rest: ConvexCell | None = cell
-    for a, b, label in halfplanes:
+    for a, b, label in cutting:
         if rest is None:
             break
         out_part = clip(rest, (-a[0], -a[1]), -b, label)
