@@ -40,3 +40,7 @@ class _LazyGroup(click.Group):
 @click.version_option(package_name="ptz-coverage")
 def main() -> None:
     """ptz-coverage: distributed PTZ-camera coverage control for drone swarms."""
+
+
+if __name__ == "__main__":
+    main()
