@@ -1,0 +1,63 @@
+"""One exception type per capability of the vehicle link.
+
+``VehicleLinkError`` is the base: anything the link cannot do (no heartbeat, refused autopilot, link lost).
+``CommandError`` is an acknowledged command that failed; it carries the command id and the MAV_RESULT
+(``None`` when no COMMAND_ACK came back at all). ``ControlError`` is about taking/keeping control of the
+vehicle (mode switch refused, pilot took over). ``FailsafeConfigError`` is a start-up check that refused the
+vehicle's failsafe configuration. ``GimbalError`` and ``CameraError`` live here too so that ``gimbal/`` and
+the vehicle link share one hierarchy.
+"""
+
+from __future__ import annotations
+
+#: MAV_RESULT names, for messages.
+MAV_RESULT_NAMES: dict[int, str] = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+    7: "COMMAND_LONG_ONLY",
+    8: "COMMAND_INT_ONLY",
+    9: "COMMAND_UNSUPPORTED_MAV_FRAME",
+}
+
+
+class VehicleLinkError(RuntimeError):
+    """The vehicle link cannot do what was asked (connection, heartbeat, autopilot, link loss)."""
+
+
+class CommandError(VehicleLinkError):
+    """A MAVLink command was refused or never acknowledged.
+
+    ``result`` is the MAV_RESULT of the COMMAND_ACK, or ``None`` on timeout (no ACK after every retry).
+    """
+
+    def __init__(self, command: int, result: int | None, message: str = "") -> None:
+        self.command = command
+        self.result = result
+        what = "timed out (no COMMAND_ACK)" if result is None else MAV_RESULT_NAMES.get(result, str(result))
+        super().__init__(f"command {command}: {what}" + (f": {message}" if message else ""))
+
+    @property
+    def timed_out(self) -> bool:
+        """True when no COMMAND_ACK arrived."""
+        return self.result is None
+
+
+class ControlError(VehicleLinkError):
+    """Taking, keeping or giving back control of the vehicle failed (mode refused, pilot took over)."""
+
+
+class FailsafeConfigError(VehicleLinkError):
+    """The vehicle's failsafe parameters would leave it flying on with no one in control."""
+
+
+class GimbalError(VehicleLinkError):
+    """The gimbal manager is missing, refused control, or another component took control of it."""
+
+
+class CameraError(VehicleLinkError):
+    """The camera is missing, gave no usable CAMERA_INFORMATION, or refused a zoom command."""

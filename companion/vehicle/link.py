@@ -1,0 +1,653 @@
+"""``VehicleLink``: the companion's pymavlink connection to its own autopilot.
+
+Use::
+
+    link = VehicleLink(LinkConfig("udpin://127.0.0.1:14540", origin=GeodeticOrigin(47.397742, 8.545594, 488)))
+    link.open()                          # waits for an autopilot HEARTBEAT, detects PX4 / ArduPilot
+    report = link.check_failsafe()       # reads failsafe parameters; FailsafeConfigError if refused
+    link.take_control()                  # PX4: stream > 1 s then OFFBOARD; ArduPilot: GUIDED
+    link.set_velocity(1.0, 0.0, 0.0, 0.1)   # swarm ENU m/s + yaw rate rad/s; every control tick
+    s = link.state()                     # VehicleState snapshot (never blocks)
+    link.report_healthy()                # every tick: heartbeats stop ~3 s after the last call
+    ...
+    link.close()
+
+Threads: one reader thread drains the socket in batches (every ``poll_interval_s``), decodes, and updates the
+state, pending waits (COMMAND_ACK, PARAM_VALUE, ...) and subscribers; one heartbeat thread (1 Hz, onboard
+computer, component 191); the setpoint streamer thread (``link.streamer``, >= 10 Hz). Sends are serialised
+by a lock. Nothing here touches an asyncio loop, so the loop never blocks on MAVLink: read ``state()`` and
+``health()`` per tick, call blocking operations through the ``*_async`` wrappers (``asyncio.to_thread``), and
+use ``subscribe_queue`` to get chosen messages into the loop.
+
+Control: ``in_control`` is True from a successful ``take_control`` until we hold/land/RTL, or until the pilot
+or a ground station switches the vehicle out of OFFBOARD/GUIDED. The latter is a takeover: the stream stops
+at once, ``takeover`` holds the new mode and ``on_control_lost`` callbacks fire; the link never switches back,
+and ``take_control`` then refuses unless called with ``after_takeover=True`` (an explicit operator start).
+
+Link loss: ``health().connected`` is False when no autopilot HEARTBEAT arrived for ``heartbeat_timeout_s``;
+the link keeps streaming (the autopilot's own loss timeouts apply) and resumes by itself when heartbeats
+return (stream rates are re-requested; ``reconnects`` counts it).
+
+Signing: ``LinkConfig.signing_key_path`` enables MAVLink 2 signing (outgoing signed, unsigned incoming
+rejected); the timestamp is persisted beside the key.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import select
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from companion.vehicle.autopilot import Autopilot, autopilot_for
+from companion.vehicle.commands import CommandSender, MessageWaiters
+from companion.vehicle.connection import ConnectionSpec, parse_connection_string
+from companion.vehicle.errors import CommandError, ControlError, VehicleLinkError
+from companion.vehicle.failsafe import FailsafeReport
+from companion.vehicle.frames import GeodeticOrigin
+from companion.vehicle.setpoints import SetpointStreamer
+from companion.vehicle.signing import TimestampStore, load_signing_key
+from companion.vehicle.state import LinkHealth, RateMeter, StateTracker, VehicleState
+
+log = logging.getLogger(__name__)
+
+MAV_TYPE_GCS = 6
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+MAV_STATE_ACTIVE = 4
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+
+#: Telemetry requested at start-up (message name -> Hz).
+DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
+    "GLOBAL_POSITION_INT": 10.0,
+    "ATTITUDE": 10.0,
+    "EXTENDED_SYS_STATE": 2.0,
+    "SYS_STATUS": 1.0,
+    "GPS_RAW_INT": 1.0,
+    "HOME_POSITION": 0.5,
+}
+
+
+@dataclass
+class LinkConfig:
+    """Everything the link needs. Times in seconds."""
+
+    connection: str
+    origin: GeodeticOrigin
+    target_system: int | None = None  # None: the first autopilot heard
+    source_system: int | None = None  # None: the target's system id (components of one drone share it)
+    source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER
+    autopilot_component: int = MAV_COMP_ID_AUTOPILOT1
+    stream_rates_hz: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_STREAM_RATES_HZ))
+    setpoint_rate_hz: float = 20.0
+    heartbeat_timeout_s: float = 3.0  # MAVSDK declares a system lost after 3 s
+    health_timeout_s: float | None = 3.0  # heartbeats stop this long after the last report_healthy()
+    signing_key_path: str | None = None
+    signing_link_id: int = 1
+    poll_interval_s: float = 0.01  # batch reads: one wake-up per interval, not per datagram
+    command_tries: int = 4
+    command_retry_s: float = 0.5
+
+
+class VehicleLink:
+    """The companion's MAVLink link to one autopilot. See the module docstring."""
+
+    def __init__(self, config: LinkConfig) -> None:
+        self.config = config
+        self.spec: ConnectionSpec = parse_connection_string(config.connection)
+        self.autopilot: Autopilot | None = None
+        self.target_system: int | None = config.target_system
+        self.waiters = MessageWaiters()
+        self.commands = CommandSender(
+            self._send_command_long, self.waiters, config.command_tries, config.command_retry_s
+        )
+        self.streamer = SetpointStreamer(self._send_position_target, config.setpoint_rate_hz)
+        self.home_amsl_m: float | None = None
+        self.takeover: str | None = None  # mode the vehicle was switched to by someone else
+        self.on_control_lost: list[Callable[[str], None]] = []
+        self._conn: Any = None
+        self._mavlink: Any = None  # the generated dialect module
+        self._send_lock = threading.Lock()
+        self._state_lock = threading.Lock()
+        self._tracker = StateTracker(config.origin)
+        self._rates = RateMeter()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._subscribers: list[tuple[frozenset[str] | None, Callable[[Any], None]]] = []
+        self._sub_lock = threading.Lock()
+        self._in_control = False
+        self._expect_mode_change_until = 0.0
+        self._last_healthy_s = time.monotonic()
+        self._unhealthy = False
+        self._connected = False
+        self._reconnects = 0
+        self._send_errors = 0
+        self._boot_s = time.monotonic()
+        self._timestamps: TimestampStore | None = None
+        self._last_ts_save_s = 0.0
+        self._refused: VehicleLinkError | None = None
+
+    # ---- life cycle ---------------------------------------------------------------------------------
+    def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
+        """Connect, wait for an autopilot HEARTBEAT, set up signing, request stream rates."""
+        os.environ["MAVLINK20"] = "1"  # pymavlink picks its wire protocol from this
+        from pymavlink import mavutil
+
+        mavutil.set_dialect("ardupilotmega")
+        self._mavlink = mavutil.mavlink
+        src_sys = self.config.source_system or self.config.target_system or 1
+        kw: dict[str, Any] = {"source_system": src_sys, "source_component": self.config.source_component}
+        try:
+            if self.spec.scheme == "serial":
+                self._conn = mavutil.mavlink_connection(self.spec.device, baud=self.spec.baud, **kw)
+            else:
+                self._conn = mavutil.mavlink_connection(self.spec.pymavlink_device, autoreconnect=True, **kw)
+        except Exception as exc:
+            raise VehicleLinkError(f"cannot open {self.spec}: {exc}") from exc
+        if self.config.signing_key_path:
+            self._setup_signing(self.config.signing_key_path)
+        self._stop.clear()
+        self._start_thread(self._reader, "mavlink-reader")
+        deadline = time.monotonic() + timeout_s
+        while self.autopilot is None and self._refused is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if self.autopilot is None:
+            self.close()
+            if self._refused is not None:
+                raise self._refused
+            raise VehicleLinkError(f"no autopilot HEARTBEAT on {self.spec} within {timeout_s:g} s")
+        self._start_thread(self._heartbeat_loop, "mavlink-heartbeat")
+        if request_streams:
+            self.request_streams()
+        return self
+
+    def close(self) -> None:
+        """Stop streaming and threads, persist the signing timestamp, close the connection."""
+        self.streamer.stop()
+        self._stop.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
+        self._threads = []
+        self._save_timestamp(force=True)
+        if self._conn is not None:
+            with contextlib.suppress(Exception):
+                self._conn.close()
+            self._conn = None
+
+    def __enter__(self) -> VehicleLink:
+        return self.open() if self._conn is None else self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- health -------------------------------------------------------------------------------------
+    def report_healthy(self) -> None:
+        """The application is alive: call every control tick (keeps the 1 Hz HEARTBEAT going)."""
+        self._last_healthy_s = time.monotonic()
+        self._unhealthy = False
+
+    def report_unhealthy(self) -> None:
+        """Stop sending HEARTBEATs now (the autopilot / ground station then sees the companion as gone)."""
+        self._unhealthy = True
+
+    @property
+    def application_healthy(self) -> bool:
+        """Heartbeats are being sent."""
+        if self._unhealthy:
+            return False
+        t = self.config.health_timeout_s
+        return t is None or time.monotonic() - self._last_healthy_s <= t
+
+    def health(self) -> LinkHealth:
+        """Link health now."""
+        last = self._tracker.last_heartbeat_s
+        age = None if last is None else time.monotonic() - last
+        signing = self._conn.mav.signing if self._conn is not None else None
+        return LinkHealth(
+            connected=age is not None and age <= self.config.heartbeat_timeout_s,
+            heartbeat_age_s=age,
+            messages_received=self._rates.total,
+            message_rates_hz=dict(self._rates.rates_hz),
+            reconnects=self._reconnects,
+            bad_signature=getattr(signing, "badsig_count", 0) if signing else 0,
+            unsigned_rejected=getattr(signing, "reject_count", 0) if signing else 0,
+            send_errors=self._send_errors,
+        )
+
+    # ---- state --------------------------------------------------------------------------------------
+    def state(self) -> VehicleState:
+        """The latest vehicle state (a snapshot; never blocks on the link)."""
+        with self._state_lock:
+            return self._tracker.snapshot()
+
+    def wait_state(self, predicate: Callable[[VehicleState], bool], timeout_s: float) -> VehicleState | None:
+        """Block until the state satisfies ``predicate`` (checked every 50 ms); None on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            s = self.state()
+            if predicate(s):
+                return s
+            if time.monotonic() >= deadline or self._stop.is_set():
+                return None
+            time.sleep(0.05)
+
+    def wait_message(self, predicate: Callable[[Any], bool], timeout_s: float) -> Any | None:
+        """Block until a message matching ``predicate`` arrives (None on timeout)."""
+        return self.waiters.wait_for(predicate, timeout_s)
+
+    def subscribe(self, types: Iterable[str] | None, callback: Callable[[Any], None]) -> Callable[[], None]:
+        """Call ``callback(msg)`` on the reader thread for each message of these types (None: all) from the
+        target system. Keep it short. Returns an unsubscribe function."""
+        entry = (None if types is None else frozenset(types), callback)
+        with self._sub_lock:
+            self._subscribers.append(entry)
+
+        def unsubscribe() -> None:
+            with self._sub_lock:
+                if entry in self._subscribers:
+                    self._subscribers.remove(entry)
+
+        return unsubscribe
+
+    def subscribe_queue(
+        self, types: Iterable[str], loop: asyncio.AbstractEventLoop | None = None, maxsize: int = 100
+    ) -> asyncio.Queue[Any]:
+        """An asyncio.Queue fed with these message types (oldest dropped when full). Call from the loop."""
+        loop = loop or asyncio.get_running_loop()
+        q: asyncio.Queue[Any] = asyncio.Queue(maxsize)
+
+        def put(msg: Any) -> None:
+            if q.full():
+                with contextlib.suppress(asyncio.QueueEmpty):
+                    q.get_nowait()
+            q.put_nowait(msg)
+
+        def deliver(msg: Any) -> None:
+            loop.call_soon_threadsafe(put, msg)
+
+        self.subscribe(types, deliver)
+        return q
+
+    # ---- sending ------------------------------------------------------------------------------------
+    @property
+    def mav(self) -> Any:
+        """pymavlink's MAVLink encoder (use under ``send_lock``, or via ``send``)."""
+        if self._conn is None:
+            raise VehicleLinkError("link is not open")
+        return self._conn.mav
+
+    def send(self, method: str, *args: Any) -> None:
+        """Thread-safe ``mav.<method>(*args)``, e.g. ``send("gimbal_manager_set_attitude_send", ...)``."""
+        conn = self._conn
+        if conn is None:
+            raise VehicleLinkError("link is not open")
+        try:
+            with self._send_lock:
+                getattr(conn.mav, method)(*args)
+        except OSError:
+            self._send_errors += 1
+            raise
+        self._save_timestamp()
+
+    def time_boot_ms(self) -> int:
+        """Milliseconds since the link was created (for setpoint time stamps)."""
+        return int((time.monotonic() - self._boot_s) * 1000) & 0xFFFFFFFF
+
+    def _target(self) -> int:
+        if self.target_system is None:
+            raise VehicleLinkError("no autopilot detected yet")
+        return self.target_system
+
+    def _send_command_long(
+        self, target_system: int, target_component: int, command: int, confirmation: int, p: Sequence[float]
+    ) -> None:
+        self.send("command_long_send", target_system, target_component, command, confirmation, *p)
+
+    def _send_position_target(self, f: dict[str, float | int]) -> None:
+        self.send(
+            "set_position_target_local_ned_send",
+            self.time_boot_ms(),
+            self._target(),
+            self.config.autopilot_component,
+            f["coordinate_frame"],
+            f["type_mask"],
+            f["x"],
+            f["y"],
+            f["z"],
+            f["vx"],
+            f["vy"],
+            f["vz"],
+            f["afx"],
+            f["afy"],
+            f["afz"],
+            f["yaw"],
+            f["yaw_rate"],
+        )
+
+    def command(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        target_component: int | None = None,
+        tries: int | None = None,
+    ) -> Any:
+        """Acknowledged COMMAND_LONG to the target system; raises ``CommandError``."""
+        comp = self.config.autopilot_component if target_component is None else target_component
+        return self.commands.send(self._target(), comp, command, params, tries)
+
+    async def command_async(
+        self, command: int, params: Sequence[float] = (), target_component: int | None = None
+    ) -> Any:
+        """``command`` without blocking the event loop."""
+        return await asyncio.to_thread(self.command, command, params, target_component)
+
+    def message_id(self, name: str) -> int:
+        """MAVLink message id by name (e.g. "GIMBAL_MANAGER_INFORMATION" -> 280)."""
+        return int(getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}"))
+
+    def set_message_interval(self, name: str, rate_hz: float, target_component: int | None = None) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; rate 0 turns the stream off."""
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (self.message_id(name), interval_us), target_component)
+
+    def request_message(self, name: str, target_component: int | None = None, timeout_s: float = 2.0) -> Any:
+        """MAV_CMD_REQUEST_MESSAGE and wait for the message from that component."""
+        comp = self.config.autopilot_component if target_component is None else target_component
+        target = self._target()
+        waiter = self.waiters.register(
+            lambda m: m.get_type() == name and m.get_srcSystem() == target and m.get_srcComponent() == comp
+        )
+        try:
+            self.command(MAV_CMD_REQUEST_MESSAGE, (self.message_id(name),), comp)
+            if not waiter.event.wait(timeout_s):
+                raise CommandError(MAV_CMD_REQUEST_MESSAGE, None, f"{name} not received after the ACK")
+            return waiter.message
+        finally:
+            self.waiters.unregister(waiter)
+
+    def request_streams(self) -> None:
+        """Ask for the configured telemetry rates (failures are logged, not fatal)."""
+        for name, hz in self.config.stream_rates_hz.items():
+            try:
+                self.set_message_interval(name, hz)
+            except (VehicleLinkError, AttributeError) as exc:  # CommandError, or the link closed meanwhile
+                log.warning("stream %s at %g Hz not set: %s", name, hz, exc)
+
+    def read_params(self, names: Iterable[str], tries: int = 3, timeout_s: float = 0.5) -> dict[str, float | None]:
+        """PARAM_REQUEST_READ each name; None for those the vehicle never answered."""
+        out: dict[str, float | None] = {}
+        target = self._target()
+        for name in names:
+            out[name] = None
+
+            def is_value(m: Any, n: str = name) -> bool:
+                return bool(m.get_type() == "PARAM_VALUE" and m.param_id == n and m.get_srcSystem() == target)
+
+            w = self.waiters.register(is_value)
+            try:
+                for _ in range(tries):
+                    self.send(
+                        "param_request_read_send",
+                        target,
+                        self.config.autopilot_component,
+                        name.encode("ascii"),
+                        -1,
+                    )
+                    if w.event.wait(timeout_s):
+                        out[name] = float(w.message.param_value)
+                        break
+            finally:
+                self.waiters.unregister(w)
+        return out
+
+    # ---- control ------------------------------------------------------------------------------------
+    def _ap(self) -> Autopilot:
+        if self.autopilot is None:
+            raise VehicleLinkError("no autopilot detected yet")
+        return self.autopilot
+
+    def check_failsafe(self, override: bool = False) -> FailsafeReport:
+        """Read the failsafe parameters and judge them; raises ``FailsafeConfigError`` unless overridden."""
+        ap = self._ap()
+        report = ap.check_failsafe(self.read_params(ap.failsafe_params))
+        log.info("%s", report.summary())
+        report.enforce(override)
+        return report
+
+    @property
+    def in_control(self) -> bool:
+        """We are streaming setpoints to a vehicle in OFFBOARD/GUIDED."""
+        return self._in_control
+
+    def expect_mode_change(self) -> None:
+        """The next mode change (within 5 s) is ours, not a takeover."""
+        self._expect_mode_change_until = time.monotonic() + 5.0
+
+    def take_control(self, after_takeover: bool = False, timeout_s: float = 5.0) -> None:
+        """Enter OFFBOARD (PX4) / GUIDED (ArduPilot) with the setpoint stream running at zero velocity."""
+        if self.takeover is not None and not after_takeover:
+            raise ControlError(
+                f"the vehicle was taken over (switched to {self.takeover}); not taking control "
+                "back without an explicit operator start"
+            )
+        self.takeover = None
+        self._ap().take_control(self, timeout_s)
+        self._expect_mode_change_until = 0.0
+        self._in_control = True
+
+    def takeoff(self, altitude_m: float, timeout_s: float = 60.0) -> None:
+        """Arm, climb to ``altitude_m`` above home and end in control (streaming zero velocity)."""
+        self.takeover = None
+        self._ap().takeoff(self, altitude_m, timeout_s)
+        self._expect_mode_change_until = 0.0
+        self._in_control = True
+
+    def arm(self) -> None:
+        """Arm (acknowledged, then confirmed by HEARTBEAT)."""
+        self._ap().arm(self)
+
+    def hold(self) -> None:
+        """Leave control: stop streaming, autopilot hold mode."""
+        self._in_control = False
+        self._ap().hold(self)
+
+    def land(self) -> None:
+        """Leave control: stop streaming, land."""
+        self._in_control = False
+        self._ap().land(self)
+
+    def rtl(self) -> None:
+        """Leave control: stop streaming, return to launch."""
+        self._in_control = False
+        self._ap().rtl(self)
+
+    def set_velocity(
+        self, vx_m_s: float, vy_m_s: float, vz_m_s: float, yaw_rate_rad_s: float, validity_s: float = 0.5
+    ) -> None:
+        """New velocity command, swarm ENU m/s and yaw rate rad/s (clockwise = dψ^r/dt). Ignored when not in
+        control (after a takeover the stream is stopped and stays stopped)."""
+        if self._in_control:
+            self.streamer.set_velocity(vx_m_s, vy_m_s, vz_m_s, yaw_rate_rad_s, validity_s)
+
+    async def take_control_async(self, after_takeover: bool = False) -> None:
+        """``take_control`` without blocking the loop."""
+        await asyncio.to_thread(self.take_control, after_takeover)
+
+    async def hold_async(self) -> None:
+        """``hold`` without blocking the loop."""
+        await asyncio.to_thread(self.hold)
+
+    async def land_async(self) -> None:
+        """``land`` without blocking the loop."""
+        await asyncio.to_thread(self.land)
+
+    async def rtl_async(self) -> None:
+        """``rtl`` without blocking the loop."""
+        await asyncio.to_thread(self.rtl)
+
+    # ---- internals ----------------------------------------------------------------------------------
+    def _start_thread(self, fn: Callable[[], None], name: str) -> None:
+        t = threading.Thread(target=fn, name=name, daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    def _is_autopilot_heartbeat(self, msg: Any) -> bool:
+        return (
+            msg.get_type() == "HEARTBEAT"
+            and msg.autopilot != MAV_AUTOPILOT_INVALID
+            and msg.type != MAV_TYPE_GCS
+            and msg.get_srcComponent() == self.config.autopilot_component
+            and (self.target_system is None or msg.get_srcSystem() == self.target_system)
+        )
+
+    def _setup_signing(self, key_path: str) -> None:
+        key = load_signing_key(key_path)
+        self._timestamps = TimestampStore(key_path)
+        self._conn.setup_signing(
+            key,
+            sign_outgoing=True,
+            allow_unsigned_callback=None,
+            initial_timestamp=self._timestamps.initial(),
+            link_id=self.config.signing_link_id,
+        )
+        self._save_timestamp(force=True)
+
+    def _save_timestamp(self, force: bool = False) -> None:
+        if self._timestamps is None or self._conn is None:
+            return
+        now = time.monotonic()
+        if force or now - self._last_ts_save_s > 10.0:
+            self._last_ts_save_s = now
+            try:
+                self._timestamps.save(self._conn.mav.signing.timestamp)
+            except OSError as exc:
+                log.warning("cannot persist the signing timestamp: %s", exc)
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.wait(1.0):
+            if not self.application_healthy:
+                continue
+            with contextlib.suppress(OSError, VehicleLinkError):
+                self.send(
+                    "heartbeat_send",
+                    MAV_TYPE_ONBOARD_CONTROLLER,
+                    MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    MAV_STATE_ACTIVE,
+                )
+
+    def _reader(self) -> None:
+        conn = self._conn
+        fd = getattr(getattr(conn, "port", None), "fileno", None)
+        while not self._stop.is_set():
+            if fd is not None:
+                try:
+                    select.select([fd()], [], [], 0.1)
+                except (OSError, ValueError):
+                    if self._stop.is_set():
+                        return
+            for _ in range(1000):  # drain what is there, bounded
+                try:
+                    msg = conn.recv_msg()
+                except Exception as exc:  # a broken frame or a closed socket must not kill the reader
+                    if self._stop.is_set():
+                        return
+                    log.debug("recv failed: %s", exc)
+                    break
+                if msg is None:
+                    break
+                self._handle(msg)
+            self._check_connection()
+            self._stop.wait(self.config.poll_interval_s)
+
+    def _check_connection(self) -> None:
+        last = self._tracker.last_heartbeat_s
+        alive = last is not None and time.monotonic() - last <= self.config.heartbeat_timeout_s
+        if alive and not self._connected and last is not None and self.autopilot is not None:
+            if self._rates.total > 0 and self._had_connection:
+                self._reconnects += 1
+                log.warning("link to system %s back", self.target_system)
+                threading.Thread(target=self.request_streams, daemon=True).start()
+            self._had_connection = True
+        elif not alive and self._connected:
+            log.warning(
+                "link to system %s lost (no HEARTBEAT for %.1f s)",
+                self.target_system,
+                self.config.heartbeat_timeout_s,
+            )
+        self._connected = alive
+
+    _had_connection = False
+
+    def _handle(self, msg: Any) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            return
+        src = msg.get_srcSystem()
+        if self.autopilot is None and self._refused is None and self._is_autopilot_heartbeat(msg):
+            self._detect(msg)
+        if self.target_system is None or src != self.target_system:
+            self.waiters.dispatch(msg)
+            return
+        self._rates.count(mtype)
+        from_autopilot = msg.get_srcComponent() == self.config.autopilot_component
+        if mtype != "HEARTBEAT" or from_autopilot:
+            with self._state_lock:
+                self._tracker.update(msg)
+        if mtype == "HEARTBEAT" and from_autopilot:
+            self._watch_mode()
+        elif mtype == "GLOBAL_POSITION_INT":
+            self.home_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
+        self.waiters.dispatch(msg)
+        with self._sub_lock:
+            subs = list(self._subscribers)
+        for types, cb in subs:
+            if types is None or mtype in types:
+                try:
+                    cb(msg)
+                except Exception:
+                    log.exception("subscriber failed on %s", mtype)
+
+    def _detect(self, hb: Any) -> None:
+        try:
+            ap = autopilot_for(int(hb.autopilot))
+        except VehicleLinkError as exc:
+            log.error("%s", exc)
+            self._refused = exc
+            return
+        self.autopilot = ap
+        self.target_system = hb.get_srcSystem()
+        self._tracker.mode_namer = ap.mode_name
+        if self.config.source_system is None:
+            self._conn.mav.srcSystem = self.target_system  # the companion is a component of this drone
+        log.info("autopilot %s, system %d", ap.name, self.target_system)
+
+    def _watch_mode(self) -> None:
+        if not self._in_control or self.autopilot is None:
+            return
+        st = self._tracker.snapshot()
+        if self.autopilot.in_our_mode(st):
+            return
+        self._in_control = False
+        self.streamer.stop_moving()
+        threading.Thread(target=self.streamer.stop, daemon=True).start()  # not from the reader: it joins
+        if time.monotonic() < self._expect_mode_change_until:
+            return
+        self.takeover = st.mode
+        log.warning("vehicle switched to %s by someone else: stopped commanding; not switching back", st.mode)
+        for cb in list(self.on_control_lost):
+            try:
+                cb(st.mode)
+            except Exception:
+                log.exception("on_control_lost callback failed")

@@ -1,0 +1,197 @@
+"""Velocity + yaw-rate setpoints and the fixed-rate streamer thread.
+
+The controller calls ``SetpointStreamer.set_velocity(vx, vy, vz, yaw_rate, validity_s)`` in the swarm frame
+(ENU, m/s; yaw rate clockwise rad/s = dψ^r/dt) whenever it has a new command. The streamer's own thread
+sends SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED at ``rate_hz`` (>= 10 Hz, default 20 Hz) no
+matter how long the controller takes; a command older than its validity is sent as zero velocity and zero
+yaw rate. Other per-tick senders (the gimbal attitude stream) can ride on the same thread with
+``add_extra``. ``max_gap_s`` is the largest gap seen between two sends (DESIGN §2: target ≤ 0.2 s).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from companion.vehicle.frames import enu_to_ned
+
+log = logging.getLogger(__name__)
+
+MAV_FRAME_LOCAL_NED = 1
+
+# POSITION_TARGET_TYPEMASK: the bits say what to IGNORE.
+IGNORE_PX, IGNORE_PY, IGNORE_PZ = 1, 2, 4
+IGNORE_VX, IGNORE_VY, IGNORE_VZ = 8, 16, 32
+IGNORE_AX, IGNORE_AY, IGNORE_AZ = 64, 128, 256
+FORCE_SET = 512
+IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048
+
+#: velocity + yaw rate (positions, accelerations and yaw angle ignored) = 0x05C7 = 1479.
+TYPE_MASK_VELOCITY_YAW_RATE = IGNORE_PX | IGNORE_PY | IGNORE_PZ | IGNORE_AX | IGNORE_AY | IGNORE_AZ | IGNORE_YAW
+#: velocity + yaw angle = 0x09C7 = 2503.
+TYPE_MASK_VELOCITY_YAW = IGNORE_PX | IGNORE_PY | IGNORE_PZ | IGNORE_AX | IGNORE_AY | IGNORE_AZ | IGNORE_YAW_RATE
+
+MIN_RATE_HZ = 10.0
+
+
+@dataclass(frozen=True)
+class VelocityCommand:
+    """A velocity command in the swarm frame (ENU m/s, yaw rate rad/s clockwise), valid for ``validity_s``
+    after ``issued_s`` (``time.monotonic()``)."""
+
+    vx_m_s: float
+    vy_m_s: float
+    vz_m_s: float
+    yaw_rate_rad_s: float
+    issued_s: float
+    validity_s: float
+
+    def __post_init__(self) -> None:
+        for name in ("vx_m_s", "vy_m_s", "vz_m_s", "yaw_rate_rad_s"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"velocity command {name} must be finite")
+        if not self.validity_s > 0:  # also refuses NaN
+            raise ValueError("validity_s must be positive")
+
+    def effective_at(self, now_s: float) -> VelocityCommand:
+        """Itself while valid, a zero-velocity command once older than its validity."""
+        if now_s - self.issued_s <= self.validity_s:
+            return self
+        return ZERO_COMMAND
+
+    @property
+    def is_zero(self) -> bool:
+        """All components zero."""
+        return self.vx_m_s == 0 and self.vy_m_s == 0 and self.vz_m_s == 0 and self.yaw_rate_rad_s == 0
+
+
+ZERO_COMMAND = VelocityCommand(0.0, 0.0, 0.0, 0.0, issued_s=-math.inf, validity_s=math.inf)
+
+
+def ned_velocity_fields(cmd: VelocityCommand) -> dict[str, float | int]:
+    """The SET_POSITION_TARGET_LOCAL_NED fields for a velocity + yaw-rate command."""
+    vn, ve, vd = enu_to_ned(cmd.vx_m_s, cmd.vy_m_s, cmd.vz_m_s)
+    return {
+        "coordinate_frame": MAV_FRAME_LOCAL_NED,
+        "type_mask": TYPE_MASK_VELOCITY_YAW_RATE,
+        "x": 0.0,
+        "y": 0.0,
+        "z": 0.0,
+        "vx": vn,
+        "vy": ve,
+        "vz": vd,
+        "afx": 0.0,
+        "afy": 0.0,
+        "afz": 0.0,
+        "yaw": 0.0,
+        "yaw_rate": cmd.yaw_rate_rad_s,
+    }
+
+
+SendVelocity = Callable[[dict[str, float | int]], None]
+
+
+class SetpointStreamer:
+    """Sends the current velocity command at a fixed rate from its own thread.
+
+    ``send(fields)`` sends one SET_POSITION_TARGET_LOCAL_NED with the given fields (the link provides it).
+    Thread-safe: ``set_velocity`` may be called from any thread or the event loop.
+    """
+
+    def __init__(self, send: SendVelocity, rate_hz: float = 20.0, clock: Callable[[], float] = time.monotonic):
+        if rate_hz < MIN_RATE_HZ:
+            raise ValueError(f"setpoint rate must be >= {MIN_RATE_HZ} Hz (PX4 offboard / ArduPilot guided)")
+        self._send = send
+        self.period_s = 1.0 / rate_hz
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._cmd: VelocityCommand = ZERO_COMMAND
+        self._extras: list[Callable[[], None]] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.sent = 0
+        self.max_gap_s = 0.0
+        self._last_send_s: float | None = None
+        self.last_sent: VelocityCommand = ZERO_COMMAND
+
+    def set_velocity(
+        self, vx_m_s: float, vy_m_s: float, vz_m_s: float, yaw_rate_rad_s: float, validity_s: float = 0.5
+    ) -> None:
+        """New command (swarm ENU, m/s; yaw rate rad/s clockwise), valid for ``validity_s`` from now."""
+        cmd = VelocityCommand(vx_m_s, vy_m_s, vz_m_s, yaw_rate_rad_s, self._clock(), validity_s)
+        with self._lock:
+            self._cmd = cmd
+
+    def stop_moving(self) -> None:
+        """Zero velocity from now on (until the next ``set_velocity``)."""
+        with self._lock:
+            self._cmd = ZERO_COMMAND
+
+    def add_extra(self, fn: Callable[[], None]) -> None:
+        """Call ``fn()`` on every tick after the velocity setpoint (e.g. the gimbal attitude stream)."""
+        with self._lock:
+            self._extras.append(fn)
+
+    def remove_extra(self, fn: Callable[[], None]) -> None:
+        """Stop calling ``fn`` on each tick."""
+        with self._lock:
+            if fn in self._extras:
+                self._extras.remove(fn)
+
+    @property
+    def running(self) -> bool:
+        """The thread is sending."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> None:
+        """Start streaming (idempotent)."""
+        if self.running:
+            return
+        self._stop.clear()
+        self._last_send_s = None
+        self.max_gap_s = 0.0
+        self._thread = threading.Thread(target=self._run, name="setpoint-streamer", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop streaming and wait for the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self._thread = None
+
+    def tick(self) -> None:
+        """Send one setpoint now (the thread calls this; tests may too)."""
+        now = self._clock()
+        with self._lock:
+            cmd = self._cmd.effective_at(now)
+            extras = list(self._extras)
+        try:
+            self._send(ned_velocity_fields(cmd))
+        except OSError as exc:  # a send error must not kill the stream
+            log.warning("setpoint send failed: %s", exc)
+        self.last_sent = cmd
+        self.sent += 1
+        if self._last_send_s is not None:
+            self.max_gap_s = max(self.max_gap_s, now - self._last_send_s)
+        self._last_send_s = now
+        for fn in extras:
+            try:
+                fn()
+            except Exception:  # one broken extra must not stop the velocity stream
+                log.exception("extra setpoint sender failed")
+
+    def _run(self) -> None:
+        next_s = time.monotonic()
+        while not self._stop.is_set():
+            self.tick()
+            next_s += self.period_s
+            delay = next_s - time.monotonic()
+            if delay < -self.period_s:  # we fell far behind (machine overloaded): resync, do not burst
+                next_s = time.monotonic()
+                delay = 0.0
+            self._stop.wait(max(0.0, delay))

@@ -1,0 +1,189 @@
+"""Typed vehicle state and link health, and the tracker that builds them from MAVLink messages.
+
+``VehicleState`` is a frozen snapshot in the swarm frame (DESIGN §3): position ENU metres, velocity ENU
+m/s, heading clockwise from north (rad, equal to the paper's yaw ψ^r), armed, mode name, landed state,
+battery, GPS. ``LinkHealth`` says how alive the link is. ``StateTracker.update(msg)`` is called by the link's
+reader for every message from the target autopilot; it is not thread-safe on its own (the link locks it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from companion.vehicle.frames import GeodeticOrigin, ned_to_enu, wrap_pi
+
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+LANDED_STATE_NAMES: dict[int, str] = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+
+#: Messages the tracker consumes (the link requests these at start-up).
+STATE_MESSAGES: frozenset[str] = frozenset(
+    {
+        "HEARTBEAT",
+        "GLOBAL_POSITION_INT",
+        "ATTITUDE",
+        "EXTENDED_SYS_STATE",
+        "SYS_STATUS",
+        "BATTERY_STATUS",
+        "GPS_RAW_INT",
+        "LOCAL_POSITION_NED",
+    }
+)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """One snapshot of the vehicle, swarm frame, SI units. ``None`` where nothing was received yet."""
+
+    time_s: float  # time.monotonic() of the newest message in the snapshot
+    x_m: float | None = None
+    y_m: float | None = None
+    z_m: float | None = None  # height above home (GLOBAL_POSITION_INT.relative_alt)
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    vx_m_s: float | None = None  # east
+    vy_m_s: float | None = None  # north
+    vz_m_s: float | None = None  # up
+    heading_rad: float | None = None  # clockwise from north, (−π, π]; = paper yaw ψ^r
+    roll_rad: float | None = None
+    pitch_rad: float | None = None
+    yaw_rate_rad_s: float | None = None  # clockwise positive (NED)
+    armed: bool = False
+    mode: str = "UNKNOWN"
+    custom_mode: int = 0
+    base_mode: int = 0
+    system_status: int = 0
+    landed_state: str = "UNDEFINED"
+    battery_voltage_v: float | None = None
+    battery_remaining_pct: float | None = None
+    gps_fix_type: int = 0
+    satellites_visible: int = 0
+    position_time_s: float | None = None  # time.monotonic() of the last GLOBAL_POSITION_INT
+
+    @property
+    def has_position(self) -> bool:
+        """True once a GLOBAL_POSITION_INT was converted."""
+        return self.x_m is not None
+
+    @property
+    def in_air(self) -> bool:
+        """Landed state says airborne (IN_AIR, TAKEOFF or LANDING)."""
+        return self.landed_state in ("IN_AIR", "TAKEOFF", "LANDING")
+
+
+@dataclass(frozen=True)
+class LinkHealth:
+    """How alive the link is. Rates in Hz per message type over the last rate window."""
+
+    connected: bool
+    heartbeat_age_s: float | None  # None before the first autopilot heartbeat
+    messages_received: int
+    message_rates_hz: dict[str, float] = field(default_factory=dict)
+    reconnects: int = 0
+    bad_signature: int = 0
+    unsigned_rejected: int = 0
+    send_errors: int = 0
+
+
+class RateMeter:
+    """Per-message-type receive rates over fixed windows (cheap: one dict increment per message)."""
+
+    def __init__(self, window_s: float = 2.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self._window_s = window_s
+        self._clock = clock
+        self._start = clock()
+        self._counts: dict[str, int] = {}
+        self.rates_hz: dict[str, float] = {}
+        self.total = 0
+
+    def count(self, msg_type: str) -> None:
+        """Count one message; closes the window when it is over."""
+        self.total += 1
+        self._counts[msg_type] = self._counts.get(msg_type, 0) + 1
+        now = self._clock()
+        elapsed = now - self._start
+        if elapsed >= self._window_s:
+            self.rates_hz = {k: v / elapsed for k, v in self._counts.items()}
+            self._counts = {}
+            self._start = now
+
+
+class StateTracker:
+    """Folds MAVLink messages from the target autopilot into a ``VehicleState``.
+
+    ``mode_namer(custom_mode, base_mode) -> str`` comes from the autopilot class.
+    """
+
+    def __init__(
+        self,
+        origin: GeodeticOrigin,
+        mode_namer: Callable[[int, int], str] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.origin = origin
+        self.mode_namer = mode_namer or (lambda custom, base: f"CUSTOM_{custom}")
+        self._clock = clock
+        self._v: dict[str, Any] = {"time_s": clock()}
+        self.last_heartbeat_s: float | None = None
+
+    def snapshot(self) -> VehicleState:
+        """The current state as a frozen value."""
+        return VehicleState(**self._v)
+
+    def update(self, msg: Any) -> None:
+        """Fold one decoded pymavlink message in (unknown types are ignored)."""
+        t = msg.get_type()
+        now = self._clock()
+        v = self._v
+        if t == "GLOBAL_POSITION_INT":
+            lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+            x, y, z = self.origin.to_enu(lat, lon, msg.relative_alt * 1e-3)
+            ve, vn, vu = ned_to_enu(msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)
+            v.update(
+                x_m=x,
+                y_m=y,
+                z_m=z,
+                lat_deg=lat,
+                lon_deg=lon,
+                vx_m_s=ve,
+                vy_m_s=vn,
+                vz_m_s=vu,
+                position_time_s=now,
+            )
+            if v.get("heading_rad") is None and msg.hdg != 65535:
+                v["heading_rad"] = wrap_pi(math.radians(msg.hdg * 0.01))
+        elif t == "ATTITUDE":
+            v.update(
+                roll_rad=float(msg.roll),
+                pitch_rad=float(msg.pitch),
+                heading_rad=wrap_pi(float(msg.yaw)),
+                yaw_rate_rad_s=float(msg.yawspeed),
+            )
+        elif t == "HEARTBEAT":
+            v.update(
+                armed=bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+                custom_mode=int(msg.custom_mode),
+                base_mode=int(msg.base_mode),
+                system_status=int(msg.system_status),
+                mode=self.mode_namer(int(msg.custom_mode), int(msg.base_mode)),
+            )
+            self.last_heartbeat_s = now
+        elif t == "EXTENDED_SYS_STATE":
+            v["landed_state"] = LANDED_STATE_NAMES.get(int(msg.landed_state), "UNDEFINED")
+        elif t == "SYS_STATUS":
+            if msg.voltage_battery != 65535:
+                v["battery_voltage_v"] = msg.voltage_battery * 1e-3
+            if msg.battery_remaining >= 0:
+                v["battery_remaining_pct"] = float(msg.battery_remaining)
+        elif t == "BATTERY_STATUS":
+            if msg.battery_remaining >= 0:
+                v["battery_remaining_pct"] = float(msg.battery_remaining)
+        elif t == "GPS_RAW_INT":
+            v.update(gps_fix_type=int(msg.fix_type), satellites_visible=int(msg.satellites_visible))
+        else:
+            return
+        v["time_s"] = now

@@ -1,0 +1,142 @@
+"""The vehicle link against the real sitl_mock process, both flavours."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+from companion.vehicle import CommandError, ControlError, FailsafeConfigError, Px4Autopilot
+from sitl_mock.control import ControlClient
+
+from .sitl_fixture import open_link, run_sitl, wait_until
+
+pytestmark = pytest.mark.integration
+FLAVOURS = ["px4", "ardupilot"]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("autopilot", FLAVOURS)
+def test_connect_state_failsafe_and_commands(autopilot: str) -> None:
+    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+        assert link.autopilot is not None
+        assert link.autopilot.name == ("PX4" if autopilot == "px4" else "ArduPilot")
+        assert link.target_system == 1
+        assert wait_until(lambda: link.state().has_position and link.state().gps_fix_type >= 3, 5.0)
+        s = link.state()
+        assert s.x_m is not None and s.y_m is not None and s.z_m is not None
+        assert abs(s.x_m) < 0.5 and abs(s.y_m) < 0.5 and abs(s.z_m) < 0.5  # spawned at the origin
+        assert not s.armed and s.landed_state == "ON_GROUND" and s.battery_voltage_v is not None
+        assert link.health().connected
+        report = link.check_failsafe()  # the flavour's defaults are acceptable
+        assert not report.refused
+        loss_param = "COM_OF_LOSS_T" if autopilot == "px4" else "GUID_TIMEOUT"
+        ctl.set_param(0, loss_param, 30.0)
+        with pytest.raises(FailsafeConfigError, match=loss_param):
+            link.check_failsafe()
+        assert link.check_failsafe(override=True).refused
+        # two lost ACKs: the third try gets through
+        ctl.set_fault(0, drop_ack_for=511, drop_ack_count=2)
+        link.set_message_interval("ATTITUDE", 10.0)
+        with pytest.raises(CommandError) as err:
+            link.command(31999)  # not a command anyone knows
+        assert err.value.result == 3  # UNSUPPORTED
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("autopilot", FLAVOURS)
+def test_offboard_tracking_slow_controller_and_pilot_takeover(autopilot: str) -> None:
+    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+        link.check_failsafe(override=True)
+        lost: list[str] = []
+        link.on_control_lost.append(lost.append)
+        link.takeoff(3.0, timeout_s=30.0)
+        assert link.in_control and link.autopilot is not None and link.autopilot.in_our_mode(link.state())
+        # velocity (swarm ENU) and yaw-rate tracking
+        h0 = link.state().heading_rad or 0.0
+        for _ in range(30):  # ~3 s of a 10 Hz controller
+            link.set_velocity(1.5, -1.0, 0.0, 0.3)
+            link.report_healthy()
+            time.sleep(0.1)
+        s = link.state()
+        assert s.vx_m_s == pytest.approx(1.5, abs=0.3) and s.vy_m_s == pytest.approx(-1.0, abs=0.3)
+        assert s.yaw_rate_rad_s == pytest.approx(0.3, abs=0.1)
+        assert math.remainder((s.heading_rad or 0.0) - h0, 2 * math.pi) > 0.5  # clockwise, ~0.9 rad
+        # a slow controller: one command, then nothing for 2 s; the stream keeps its rate
+        sent0, link.streamer.max_gap_s = link.streamer.sent, 0.0
+        link.set_velocity(0.0, 2.0, 0.0, 0.0, validity_s=0.5)
+        time.sleep(2.0)
+        assert link.streamer.sent - sent0 >= 30  # >= 15 Hz over 2 s (20 Hz configured)
+        assert link.streamer.max_gap_s < 0.2
+        assert link.streamer.last_sent.is_zero  # older than its validity -> zero velocity
+        s = link.state()
+        assert abs(s.vy_m_s or 0.0) < 0.3 and link.autopilot.in_our_mode(s)
+        # pilot takeover: stop commanding, report, never switch back
+        ctl.pilot_mode(0, "POSCTL" if autopilot == "px4" else "LOITER")
+        assert wait_until(lambda: not link.in_control, 3.0)
+        assert wait_until(lambda: bool(lost), 1.0) and link.takeover == lost[0]
+        assert wait_until(lambda: not link.streamer.running, 1.0)
+        sent1 = link.streamer.sent
+        link.set_velocity(3.0, 0.0, 0.0, 0.0)
+        time.sleep(1.5)
+        assert link.streamer.sent == sent1
+        assert not link.autopilot.in_our_mode(link.state())
+        with pytest.raises(ControlError, match="taken over"):
+            link.take_control()
+        # an explicit operator start may take it back; then land
+        link.take_control(after_takeover=True)
+        assert link.in_control
+        link.land()
+        assert not link.in_control
+        assert wait_until(lambda: link.state().landed_state in ("LANDING", "ON_GROUND"), 3.0)
+        assert link.takeover is None  # our own mode change is not a takeover
+
+
+@pytest.mark.timeout(60)
+def test_px4_offboard_needs_our_setpoint_stream() -> None:
+    """Asking PX4 for OFFBOARD without streaming is refused; take_control (which streams first) works."""
+    with run_sitl("px4") as sitl, open_link(sitl) as link:
+        assert isinstance(link.autopilot, Px4Autopilot)
+        with pytest.raises(CommandError):
+            link.autopilot.set_mode(link, "OFFBOARD")
+        link.take_control()
+        assert link.in_control and link.state().mode == "OFFBOARD" and link.streamer.running
+        link.hold()
+        assert not link.in_control and link.state().mode == "AUTO_LOITER" and link.takeover is None
+
+
+@pytest.mark.timeout(60)
+def test_link_blackout_and_reconnection() -> None:
+    with (
+        run_sitl("px4") as sitl,
+        open_link(sitl, heartbeat_timeout_s=1.5) as link,
+        ControlClient(sitl.control_port) as ctl,
+    ):
+        assert wait_until(lambda: link.health().connected, 3.0)
+        ctl.set_fault(0, blackout_s=4.0)
+        assert wait_until(lambda: not link.health().connected, 4.0)
+        assert wait_until(lambda: link.health().connected, 8.0)
+        assert link.health().reconnects == 1
+        link.set_message_interval("ATTITUDE", 10.0)  # commands work again
+
+
+@pytest.mark.timeout(60)
+def test_signing_on_and_unsigned_sender_rejected(tmp_path: Path) -> None:
+    key = tmp_path / "swarm.key"
+    key.write_text(bytes(range(1, 33)).hex() + "\n")
+    key.chmod(0o600)
+    with run_sitl("ardupilot", "--signing-key", str(key)) as sitl:
+        with open_link(sitl, signing_key_path=str(key)) as link:
+            link.set_message_interval("ATTITUDE", 10.0)  # signed command: acknowledged
+            assert link.read_params(["GUID_TIMEOUT"])["GUID_TIMEOUT"] == 3.0
+            assert link.health().unsigned_rejected == 0
+        stored = int(Path(str(key) + ".timestamp").read_text())
+        assert stored > 0
+        # an unsigned sender on the same vehicle gets nothing done
+        with open_link(sitl, command_tries=2, command_retry_s=0.3) as plain:
+            with pytest.raises(CommandError) as err:
+                plain.set_message_interval("ATTITUDE", 10.0)
+            assert err.value.timed_out
+            assert plain.read_params(["GUID_TIMEOUT"], tries=1)["GUID_TIMEOUT"] is None

@@ -1,0 +1,40 @@
+"""VehicleLink parts that need no vehicle: heartbeat gating on application health, refusing bad input."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink, VehicleLinkError
+
+
+def make(**kw: object) -> VehicleLink:
+    return VehicleLink(LinkConfig("udpin://127.0.0.1:1", GeodeticOrigin(0.0, 0.0), **kw))  # type: ignore[arg-type]
+
+
+def test_heartbeat_gated_on_application_health() -> None:
+    link = make(health_timeout_s=0.2)
+    assert link.application_healthy
+    time.sleep(0.3)  # the application stopped reporting
+    assert not link.application_healthy
+    link.report_healthy()
+    assert link.application_healthy
+    link.report_unhealthy()
+    assert not link.application_healthy
+    assert make(health_timeout_s=None).application_healthy
+
+
+def test_not_open_link_refuses_to_send() -> None:
+    link = make()
+    with pytest.raises(VehicleLinkError):
+        link.send("heartbeat_send", 18, 8, 0, 0, 4)
+    with pytest.raises(VehicleLinkError):
+        link.take_control()
+    link.set_velocity(1.0, 0.0, 0.0, 0.0)  # not in control: ignored
+    assert link.streamer.last_sent.is_zero and not link.streamer.running
+
+
+def test_bad_connection_string_refused() -> None:
+    with pytest.raises(ValueError):
+        VehicleLink(LinkConfig("14540", GeodeticOrigin(0.0, 0.0)))

@@ -1,0 +1,73 @@
+"""Velocity setpoints: type_mask, frame, validity, the streamer."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from companion.vehicle.setpoints import (
+    MAV_FRAME_LOCAL_NED,
+    TYPE_MASK_VELOCITY_YAW,
+    TYPE_MASK_VELOCITY_YAW_RATE,
+    SetpointStreamer,
+    VelocityCommand,
+    ned_velocity_fields,
+)
+
+
+def test_type_masks_match_mavlink() -> None:
+    assert TYPE_MASK_VELOCITY_YAW_RATE == 0x05C7 == 1479
+    assert TYPE_MASK_VELOCITY_YAW == 0x09C7 == 2503
+
+
+def test_enu_command_goes_out_as_ned() -> None:
+    f = ned_velocity_fields(VelocityCommand(1.0, 2.0, 0.5, 0.1, issued_s=0.0, validity_s=1.0))
+    assert f["coordinate_frame"] == MAV_FRAME_LOCAL_NED
+    assert (f["vx"], f["vy"], f["vz"], f["yaw_rate"]) == (2.0, 1.0, -0.5, 0.1)
+    assert f["type_mask"] == TYPE_MASK_VELOCITY_YAW_RATE
+
+
+def test_stale_command_becomes_zero() -> None:
+    cmd = VelocityCommand(1.0, 0.0, 0.0, 0.2, issued_s=10.0, validity_s=0.5)
+    assert cmd.effective_at(10.4) is cmd
+    assert cmd.effective_at(10.6).is_zero
+
+
+def test_invalid_commands_refused() -> None:
+    with pytest.raises(ValueError):
+        VelocityCommand(math.nan, 0, 0, 0, 0.0, 1.0)
+    with pytest.raises(ValueError):
+        VelocityCommand(0, 0, 0, 0, 0.0, 0.0)
+    with pytest.raises(ValueError):
+        SetpointStreamer(lambda f: None, rate_hz=5.0)
+
+
+def test_streamer_ticks_send_current_then_zero() -> None:
+    now = [100.0]
+    sent: list[dict[str, float | int]] = []
+    extras: list[int] = []
+    s = SetpointStreamer(sent.append, rate_hz=20.0, clock=lambda: now[0])
+    s.add_extra(lambda: extras.append(1))
+    s.set_velocity(0.0, 3.0, 0.0, 0.0, validity_s=0.5)
+    s.tick()
+    now[0] += 0.4
+    s.tick()
+    now[0] += 0.2  # 0.6 s old now
+    s.tick()
+    assert [f["vx"] for f in sent] == [3.0, 3.0, 0.0]
+    assert len(extras) == 3
+    assert s.max_gap_s == pytest.approx(0.4)
+
+
+def test_streamer_survives_send_errors() -> None:
+    calls = []
+
+    def send(f: dict[str, float | int]) -> None:
+        calls.append(f)
+        raise OSError("network unreachable")
+
+    s = SetpointStreamer(send)
+    s.tick()
+    s.tick()
+    assert len(calls) == 2 and s.sent == 2
