@@ -8,9 +8,13 @@ The potential alone is a continuous-time argument: a discrete controller with st
 jump across d = r, where v_ij drops to 0 (ERRATA 7). The barrier closes that gap: each drone limits its
 closing speed towards neighbour j so that
 
-    closing speed × (tick + age of j's data + vehicle response time) ≤ (d_ij − r) / 2,
+    closing speed × (tick + age of j's data + vehicle response time) ≤ (d̂_ij − r) / 2,
 
-so that two drones doing the same never together close more than d_ij − r before they next react.
+so that two drones doing the same never together close more than the gap before they next react. The
+gap uses d̂_ij = d_ij − V_j·age, the distance to j's last known position less how far j may have come
+since (V_j its speed bound): with d_ij alone, two drones each seeing the other one tick late close in an
+oscillation that overshoots r (g_{k+1} = ¾g_k − ¼g_{k−1}); with d̂_ij each drone's bound is a lower bound
+of the true gap and the sum of both closings over a tick stays below it.
 """
 
 from __future__ import annotations
@@ -25,13 +29,18 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 DistanceKind = Literal["horizontal", "3d"]
 
+#: the barrier stops all closing this far (m) above r, so two drones halving the gap at once never land on r
+BARRIER_GUARD_M = 0.01
+
 
 @dataclass(frozen=True)
 class NeighbourPosition:
-    """Where a neighbour was (swarm ENU, m) and how old that knowledge is (s)."""
+    """Where a neighbour was (swarm ENU, m), how old that knowledge is (s), and how fast it can move
+    (m/s, in the distance's sense: horizontal, or 3-D) — how far it may have come since."""
 
     position: FloatArray
     age_s: float = 0.0
+    max_speed_m_s: float = 0.0
 
 
 def separation_vector(own: FloatArray, other: FloatArray, distance: DistanceKind) -> FloatArray:
@@ -64,10 +73,11 @@ def potential_gradient(
 
 
 def closing_speed_limit_m_s(d_m: float, r_m: float, horizon_s: float) -> float:
-    """The largest closing speed (m/s) towards one neighbour: (d − r) / (2 · horizon), 0 once d ≤ r."""
+    """The largest closing speed (m/s) towards one neighbour: (d − r − guard) / (2 · horizon), 0 once the
+    gap is within BARRIER_GUARD_M of r."""
     if horizon_s <= 0:
         raise ValueError(f"the barrier horizon must be positive, got {horizon_s!r}")
-    return max(d_m - r_m, 0.0) / (2.0 * horizon_s)
+    return max(d_m - r_m - BARRIER_GUARD_M, 0.0) / (2.0 * horizon_s)
 
 
 def apply_barrier(
@@ -94,8 +104,10 @@ def apply_barrier(
             # coincident: no direction to keep, allow no motion in the compared plane
             constraints.append((np.zeros(3), 0.0))
             continue
-        horizon = tick_s + max(n.age_s, 0.0) + max(response_time_s, 0.0)
-        constraints.append((diff / d, closing_speed_limit_m_s(d, r_m, horizon)))
+        age = max(n.age_s, 0.0)
+        horizon = tick_s + age + max(response_time_s, 0.0)
+        d_lower = d - max(n.max_speed_m_s, 0.0) * age
+        constraints.append((diff / d, closing_speed_limit_m_s(d_lower, r_m, horizon)))
 
     def closing(vel: FloatArray, unit: FloatArray) -> float:
         return float(-(vel @ unit))

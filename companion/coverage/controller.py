@@ -8,13 +8,14 @@
 2. Optional **footprint-outside-Q penalty** (beyond the paper): w · |B_i ∖ Q| in m², same units.
 3. **Collision potential** (eqs. 30–32, sign per ERRATA 5) on the position, from neighbours within R.
 4. **Scaling** (ERRATA, "Descent that works"): each variable's step is measured by how far it moves the
-   footprint — h = 1 for positions, the height z for angles, s_f = z·L̄/(2f²) m/mm for the focal length —
+   footprint — h = 1 for positions, z/cos²θ for angles (z at nadir; θ the far corner's off-nadir angle),
+   s_f = z·L̄/(2f²) m/mm for the focal length —
    and the descent is u_k = −ρ g_k / h_k². The footprint motion ‖(u_k h_k)‖ is capped at
    ``max_footprint_step_m`` per tick.
 5. **View angles** (eq. 27) drive the tracked angles instead of the gradient; non-free variables stay put.
 6. **Box limits** (altitude band, pan/tilt range, focal range), **rate saturation**, the **geofence**,
-   the **avoidance barrier** (closing speed × horizon ≤ (d − r)/2), and a final uniform scale-down if the
-   barrier's correction exceeded a speed limit.
+   the **avoidance barrier** (closing speed × horizon ≤ (d̂ − r)/2, ``avoidance``), and a final uniform
+   scale-down if the barrier's correction exceeded a speed limit.
 
 Continuous time vs the paper's iterations: one paper iteration moves a footprint ~2 m; here the footprint
 moves at most ``max_footprint_step_m`` per tick and the vehicle limits bind long before that at 10 Hz, so
@@ -38,7 +39,7 @@ from companion.coverage.avoidance import (
     potential_gradient,
     separation_vector,
 )
-from companion.coverage.camera import STATE_VARIABLES, CameraSpec, CameraState
+from companion.coverage.camera import STATE_VARIABLES, CameraSpec, CameraState, rotation
 from companion.coverage.config import Avoidance, ControlGains, Limits, ViewAngleTarget
 from companion.coverage.cost import Camera, CoverageProblem
 from companion.coverage.limits import (
@@ -54,19 +55,24 @@ from companion.coverage.view_angle import AngleReference, tracking_rate_rad_s
 FloatArray = NDArray[np.float64]
 
 _INDEX = {name: k for k, name in enumerate(STATE_VARIABLES)}
+#: the keep-inside term acts on the footprint grown by this much (m), so it is felt before B_i reaches ∂Q
+KEEP_INSIDE_MARGIN_M = 2.0
 _ANGLES = ("yaw", "pan", "tilt")
 
 
 @dataclass(frozen=True)
 class Neighbour:
     """What a drone knows of a neighbour: its camera state and sensor, its footprint B_j ∩ Q (None: not
-    sent, computed from the state), and how old that knowledge is (s)."""
+    sent, computed from the state), how old that knowledge is (s), and its speed bound (m/s, horizontal;
+    None: assume the own drone's limits)."""
 
     id: int
     state: CameraState
     camera: CameraSpec = field(default_factory=CameraSpec)
     footprint: Polygon | None = None
     age_s: float = 0.0
+    max_speed_m_s: float | None = None
+    max_climb_m_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -154,11 +160,26 @@ class Command:
 
 
 def footprint_scales(state: CameraState, spec: CameraSpec) -> FloatArray:
-    """h_k: metres of footprint motion per unit of each variable (1, z, s_f), shape (7,)."""
+    """h_k: metres of footprint motion per unit of each variable, shape (7,).
+
+    Positions 1; angles z/cos²θ, θ the largest off-nadir angle of the four corner rays (capped at 80°), i.e.
+    how fast the far edge moves per radian — the ERRATA's z at nadir (×1.13 for the paper's camera), but
+    much more when the camera is tilted, where a fixed z would let a degree of tilt throw the far edge tens
+    of metres; focal length s_f = z·L̄/(2f²) m/mm.
+    """
     z = max(state.z, 1.0)
     mean_side = 0.5 * (spec.sensor_length_mm + spec.sensor_width_mm)
     s_f = z * mean_side / (2.0 * state.focal_mm**2)
-    return np.array([1.0, 1.0, 1.0, z, z, z, max(s_f, 1e-6)])
+    h_angle = z / math.cos(_max_off_nadir_rad(state, spec)) ** 2
+    return np.array([1.0, 1.0, 1.0, h_angle, h_angle, h_angle, max(s_f, 1e-6)])
+
+
+def _max_off_nadir_rad(state: CameraState, spec: CameraSpec) -> float:
+    half_w, half_l = spec.sensor_width_mm / 2, spec.sensor_length_mm / 2
+    corners = np.array([[sx * half_w, sy * half_l, state.focal_mm] for sx in (-1, 1) for sy in (-1, 1)])
+    directions = corners @ rotation(state.yaw_rad, state.pan_rad, state.tilt_rad)  # rows: Rᵀ c, world frame
+    cos_off = -directions[:, 2] / np.linalg.norm(directions, axis=1)  # angle from straight down
+    return min(float(np.arccos(np.clip(cos_off.min(), -1.0, 1.0))), math.radians(80.0))
 
 
 def _overlapping(
@@ -190,10 +211,12 @@ def controller_step(
     descended = config.descended()
     mask = np.array([name in descended for name in STATE_VARIABLES])
 
-    # 2. footprint outside Q
-    outside = 0.0
+    # 2. footprint outside Q (grown by a margin so the term is felt before B_i reaches ∂Q)
+    outside, outside_grad = 0.0, np.zeros(7)
     if config.keep_inside_weight > 0:
-        outside, outside_grad = outside_area_gradient(config.camera, own_state, problem.region, mask)
+        outside, outside_grad = outside_area_gradient(
+            config.camera, own_state, problem.region, mask, KEEP_INSIDE_MARGIN_M
+        )
         grad = grad + config.keep_inside_weight * outside_grad
 
     # 3. collision potential, neighbours within R
@@ -237,6 +260,8 @@ def controller_step(
             active.add(f"{name}_range")
     rates, saturated = saturate_rates(rates, limits)
     active |= saturated
+    if config.keep_inside_weight > 0 and np.any(outside_grad):
+        rates = _keep_inside(rates, outside, outside_grad, h, dt_s, limits, active)
 
     fence = config.fence()
     horizon = dt_s + gains.response_time_s
@@ -245,7 +270,10 @@ def controller_step(
         active.add("geofence")
 
     if config.avoidance is not None and neighbours:
-        positions = [NeighbourPosition(n.state.position, n.age_s) for n in neighbours]
+        positions = [
+            NeighbourPosition(n.state.position, n.age_s, _neighbour_speed(n, limits, _kind(config.avoidance)))
+            for n in neighbours
+        ]
         v, barred = apply_barrier(
             rates[0:3], own_state.position, positions, config.avoidance.r_m, _kind(config.avoidance), dt_s,
             gains.response_time_s,
@@ -280,6 +308,39 @@ def controller_step(
         float(rates[6]),
         diagnostics,
     )
+
+
+def _keep_inside(
+    rates: FloatArray, outside_m2: float, outside_grad: FloatArray, h: FloatArray, dt_s: float, limits: Limits,
+    active: set[str],
+) -> FloatArray:
+    """Constrain the rates so that, to first order, the (margin-grown) area outside Q halves each tick when
+    positive and never grows: project out the excess along its gradient (in the footprint metric), then
+    scale down uniformly to the rate limits (which keeps the change non-positive)."""
+    allowed = -0.5 * outside_m2 / dt_s  # m²/s
+    change = float(outside_grad @ rates)
+    if change <= allowed:
+        return rates
+    direction = outside_grad / h**2
+    denom = float(outside_grad @ direction)
+    if denom <= 0:
+        return rates
+    rates = rates - (change - allowed) / denom * direction
+    limited, _ = saturate_rates(rates, limits)
+    ratios = [abs(limited[k] / rates[k]) for k in range(7) if rates[k] != 0 and limited[k] != rates[k]]
+    if ratios:
+        rates = rates * min(ratios)
+    active.add("keep_inside")
+    return rates
+
+
+def _neighbour_speed(n: Neighbour, own_limits: Limits, kind: DistanceKind) -> float:
+    """How fast the neighbour may move in the barrier's distance (m/s)."""
+    speed = n.max_speed_m_s if n.max_speed_m_s is not None else own_limits.max_speed_m_s
+    if kind == "horizontal":
+        return speed
+    climb = n.max_climb_m_s if n.max_climb_m_s is not None else own_limits.max_climb_m_s
+    return math.hypot(speed, climb)
 
 
 def _kind(avoidance: Avoidance) -> DistanceKind:

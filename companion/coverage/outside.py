@@ -37,32 +37,32 @@ def unclipped_footprint(spec: CameraSpec, state: CameraState, region: Polygon) -
     return Polygon(clipped.vertices)
 
 
-def outside_area_m2(spec: CameraSpec, state: CameraState, region: Polygon) -> float:
-    """|B_i ∖ Q| in m²."""
+def outside_area_m2(spec: CameraSpec, state: CameraState, region: Polygon, margin_m: float = 0.0) -> float:
+    """|B_i ∖ Q| in m², or with a margin |(B_i ⊕ margin) ∖ Q| (the footprint grown by ``margin_m``)."""
     fp = unclipped_footprint(spec, state, region)
     if fp.is_empty:
         return 0.0
+    if margin_m > 0:
+        fp = fp.buffer(margin_m, join_style="mitre")
     return float(fp.area - fp.intersection(region).area)
 
 
 def outside_area_gradient(
-    spec: CameraSpec, state: CameraState, region: Polygon, mask: NDArray[np.bool_]
+    spec: CameraSpec, state: CameraState, region: Polygon, mask: NDArray[np.bool_], margin_m: float = 0.0
 ) -> tuple[float, FloatArray]:
-    """(|B_i ∖ Q|, its gradient per m, rad, mm) — only for the variables where ``mask`` is true."""
-    area = outside_area_m2(spec, state, region)
+    """(|(B_i ⊕ margin) ∖ Q|, its gradient per m, rad, mm) — only for the variables where ``mask`` is true.
+
+    The margin makes the term start before the footprint itself reaches ∂Q, so a controller sees it coming.
+    """
+    area = outside_area_m2(spec, state, region, margin_m)
     grad = np.zeros(7)
-    if area <= 0 and not _near_boundary(spec, state, region):
+    if area <= 0 and outside_area_m2(spec, state, region, margin_m + 1.0) <= 0:
         return area, grad
     chi = state.as_vector()
     for k in np.flatnonzero(mask):
         step = np.zeros(7)
         step[k] = _STEPS[k]
-        up = outside_area_m2(spec, CameraState.from_vector(chi + step), region)
-        down = outside_area_m2(spec, CameraState.from_vector(chi - step), region)
+        up = outside_area_m2(spec, CameraState.from_vector(chi + step), region, margin_m)
+        down = outside_area_m2(spec, CameraState.from_vector(chi - step), region, margin_m)
         grad[k] = (up - down) / (2 * _STEPS[k])
     return area, grad
-
-
-def _near_boundary(spec: CameraSpec, state: CameraState, region: Polygon) -> bool:
-    fp = unclipped_footprint(spec, state, region)
-    return not fp.is_empty and fp.buffer(1.0).difference(region).area > 0
