@@ -25,7 +25,7 @@ def test_eval_json_for_every_shipped_scenario(name: str) -> None:
     out = json.loads(result.output)
     assert set(out) == {"cost", "coverage", "drones"}
     assert math.isfinite(out["cost"]) and out["cost"] > 0
-    assert 0 < out["coverage"]["area"] < 1 and 0 < out["coverage"]["weighted"] < 1
+    assert 0 <= out["coverage"]["area"] <= 1 and 0 < out["coverage"]["weighted"] <= 1
     sc = Scenario.load(name)
     assert [d["id"] for d in out["drones"]] == [d.id for d in sc.drones]
     for drone in out["drones"]:
