@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -106,9 +107,9 @@ class _Prepared:
             ((float(self.normals_world[k, 0]), float(self.normals_world[k, 1])), float(offsets[k]), base + k)
             for k in range(4)
         ]
-        # ∂h_k/∂ψ_w = e_kᵀ ∂R/∂ψ_w (q − p) = m_wkᵀ (q − p) with m_wk = (∂R/∂ψ_w)ᵀ e_k
-        self.angle_normals = np.stack([e @ dr for dr in rotation_derivatives(st.yaw_rad, st.pan_rad, st.tilt_rad)])
-        self.focal_normals = face_normal_focal_derivatives(spec, st.focal_mm) @ r
+        self._camera = camera
+        self._face_normals = e
+        self._rotation = r
         footprint: ConvexCell | None = clip_box if st.z > 0 else None
         for a, b, label in self.halfplanes:
             if footprint is None:
@@ -121,6 +122,17 @@ class _Prepared:
             self.bbox: tuple[float, float, float, float] | None = (min(xs), min(ys), max(xs), max(ys))
         else:
             self.bbox = None
+
+    @cached_property
+    def angle_normals(self) -> FloatArray:
+        """m_wk = (∂R/∂ψ_w)ᵀ e_k, shape (3, 4, 3): ∂h_k/∂ψ_w = m_wkᵀ (q − p). Only the own camera needs it."""
+        st = self._camera.state
+        return np.stack([self._face_normals @ dr for dr in rotation_derivatives(st.yaw_rad, st.pan_rad, st.tilt_rad)])
+
+    @cached_property
+    def focal_normals(self) -> FloatArray:
+        """Rᵀ ∂e_k/∂f, shape (4, 3)."""
+        return face_normal_focal_derivatives(self._camera.spec, self._camera.state.focal_mm) @ self._rotation
 
     def overlaps_bbox(self, other: _Prepared) -> bool:
         if self.bbox is None or other.bbox is None:
@@ -148,6 +160,8 @@ class CoverageProblem:
         self._pieces = density.pieces(region)
         self._piece_cells = [cell_from_polygon(p.polygon) for p in self._pieces]
         self._tree = STRtree([p.polygon for p in self._pieces]) if self._pieces else None
+        evaluators = {id(p.evaluate) for p in self._pieces}
+        self._shared_evaluator = self._pieces[0].evaluate if len(evaluators) == 1 else None
         x0, y0, x1, y1 = region.bounds
         span = max(x1 - x0, y1 - y0, 1.0)
         self._clip_box = cell_from_polygon(box(x0 - span, y0 - span, x1 + span, y1 + span))
@@ -218,6 +232,8 @@ class CoverageProblem:
         )
 
     def _phi(self, points: FloatArray, piece_of_point: NDArray[np.intp]) -> FloatArray:
+        if self._shared_evaluator is not None:
+            return self._shared_evaluator(points)
         phi = np.empty(len(points))
         evaluators: dict[int, list[int]] = {}
         for piece in np.unique(piece_of_point):
@@ -229,7 +245,7 @@ class CoverageProblem:
 
     def _information(self, cams: list[_Prepared], points: FloatArray) -> tuple[FloatArray, FloatArray]:
         """K_j/‖q − p_j‖² (P, n) and ‖q − p_j‖² (P, n)."""
-        pos = np.stack([c.position for c in cams])
+        pos = np.array([c.position for c in cams])
         gains = np.array([c.gain for c in cams])
         dx = points[:, 0:1] - pos[None, :, 0]
         dy = points[:, 1:2] - pos[None, :, 1]
@@ -249,28 +265,11 @@ class CoverageProblem:
         piece_of_cell = np.array([p for _, p, _ in cells], dtype=np.intp)
         own = cams[0]
 
-        # interior
+        # interior points, then the points on cell edges that lie on own's four face lines: evaluated
+        # together so every numpy call runs once per tick
         tris, tri_cell = fan_triangles([c for c, _, _ in cells])
         pts, w, tri_index = triangles_points(tris, q.triangle_order, max_piece)
-        cell_of_point = tri_cell[tri_index]
-        phi = self._phi(pts, piece_of_cell[cell_of_point])
-        info, d2 = self._information(cams, pts)
-        mem = membership[cell_of_point]
-        j_s = 1.0 / (y_inv + np.sum(mem * info, axis=1))
-        j_without = 1.0 / (y_inv + np.sum(mem[:, 1:] * info[:, 1:], axis=1))
-        count = mem.sum(axis=1)
-        wphi = w * phi
-        covered_value = float(np.sum(wphi * (self.baseline - j_s) / count))
-        marginal_value = float(np.sum(wphi * (j_without - j_s)))
-        covered_mass = float(np.sum(wphi / count))
-        d2_own = d2[:, 0]
-        common = -wphi * j_s**2 * 2.0 * own.gain / d2_own**2
-        grad[0] = np.sum(common * (pts[:, 0] - own.position[0]))
-        grad[1] = np.sum(common * (pts[:, 1] - own.position[1]))
-        grad[2] = np.sum(common * (-own.position[2]))
-        grad[6] = np.sum(common * d2_own / own.focal_mm)
-
-        # boundary: cell edges on own's four face lines
+        interior = len(pts)
         starts, ends, faces, edge_cell = [], [], [], []
         for index, (cell, _, _) in enumerate(cells):
             v = cell.vertices
@@ -280,24 +279,50 @@ class CoverageProblem:
                     ends.append(v[(j + 1) % len(v)])
                     faces.append(label)
                     edge_cell.append(index)
+        cell_of_point = tri_cell[tri_index]
         if starts:
             bp, bw, seg = segments_points(np.asarray(starts), np.asarray(ends), q.segment_order, max_piece)
             face = np.asarray(faces)[seg]
-            bcell = np.asarray(edge_cell)[seg]
-            bphi = self._phi(bp, piece_of_cell[bcell])
-            binfo, _ = self._information(cams, bp)
-            bmem = membership[bcell]
-            jump = 1.0 / (y_inv + np.sum(bmem * binfo, axis=1)) - 1.0 / (
-                y_inv + np.sum(bmem[:, 1:] * binfo[:, 1:], axis=1)
-            )
-            weight = bw * bphi * jump / own.planar_norms[face]
-            grad[0:3] += np.sum(weight[:, None] * own.normals_world[face], axis=0)
+            pts = np.concatenate([pts, bp])
+            cell_of_point = np.concatenate([cell_of_point, np.asarray(edge_cell)[seg]])
+
+        phi = self._phi(pts, piece_of_cell[cell_of_point])
+        info, d2 = self._information(cams, pts)
+        mem = membership[cell_of_point]
+        own_info = info[:, 0]
+        others_info = np.einsum("ij,ij->i", mem[:, 1:], info[:, 1:])
+        j_without = 1.0 / (y_inv + others_info)
+        j_s = 1.0 / (y_inv + others_info + own_info)
+
+        # interior: shares, and ∂J_S/∂p, ∂J_S/∂f through K_own/‖q − p‖²
+        wphi = w * phi[:interior]
+        js_in = j_s[:interior]
+        count = mem[:interior].sum(axis=1)
+        covered_value = float(wphi @ ((self.baseline - js_in) / count))
+        marginal_value = float(wphi @ (j_without[:interior] - js_in))
+        covered_mass = float(np.sum(wphi / count))
+        d2_own = d2[:interior, 0]
+        common = -wphi * js_in**2 * 2.0 * own.gain / d2_own**2
+        px, py, pz = own.position
+        grad[0] = common @ pts[:interior, 0] - px * common.sum()
+        grad[1] = common @ pts[:interior, 1] - py * common.sum()
+        grad[2] = -pz * common.sum()
+        grad[6] = (common @ d2_own) / own.focal_mm
+
+        if starts:
+            # boundary: jump × φ × outward normal velocity; sum per face first
+            jump = j_s[interior:] - j_without[interior:]
+            weight = bw * phi[interior:] * jump / own.planar_norms[face]
+            s0 = np.bincount(face, weight, minlength=4)
+            sx = np.bincount(face, weight * bp[:, 0], minlength=4)
+            sy = np.bincount(face, weight * bp[:, 1], minlength=4)
+            grad[0:3] += s0 @ own.normals_world
             p = own.position
             for axis in range(3):
-                m = own.angle_normals[axis][face]  # (P, 3)
-                grad[3 + axis] += np.sum(weight * (m @ p - m[:, 0] * bp[:, 0] - m[:, 1] * bp[:, 1]))
-            mf = own.focal_normals[face]
-            grad[6] += np.sum(weight * (mf @ p - mf[:, 0] * bp[:, 0] - mf[:, 1] * bp[:, 1]))
+                m = own.angle_normals[axis]  # (4, 3)
+                grad[3 + axis] += (m @ p) @ s0 - m[:, 0] @ sx - m[:, 1] @ sy
+            mf = own.focal_normals
+            grad[6] += (mf @ p) @ s0 - mf[:, 0] @ sx - mf[:, 1] @ sy
         return DroneTerms(grad, covered_value, marginal_value, covered_mass, len(cells))
 
     def _mass_of_region(self) -> float:
