@@ -44,7 +44,7 @@ class _LazyGroup(click.Group):
             message = f"'ptzcov {cmd_name}' is not available in this build ({module_name} missing)"
             raise click.UsageError(message) from None
         command: Any = getattr(module, attr)
-        return command  # type: ignore[no-any-return]
+        return command
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         rows = [(name, _COMMANDS[name][2]) for name in self.list_commands(ctx)]

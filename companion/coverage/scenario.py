@@ -217,31 +217,11 @@ def _parse(data: Mapping[str, Any], source: str, base_dir: Path) -> Scenario:
         raise ScenarioError(source, "density.file", str(exc)) from None
 
     objective = _objective(top.sub("objective", optional=False), source)
-    limits = _limits(top.sub("limits"), Limits())
-    camera = _camera(top.sub("camera"), CameraSpec(), source)
+    limits = parse_limits(top.sub("limits"), Limits())
+    camera = parse_camera(top.sub("camera"), CameraSpec(), source)
 
-    avoidance = None
-    av = top.sub("avoidance")
-    if av is not None:
-        avoidance = Avoidance(
-            av.number("r", positive=True), av.number("R", positive=True),
-            av.string("distance", "horizontal", choices=("horizontal", "3d")),
-        )
-        if not avoidance.R_m > avoidance.r_m:
-            raise av.fail("R", f"must be larger than r ({avoidance.R_m} <= {avoidance.r_m})")
-        av.done()
-
-    control = ControlGains()
-    cf = top.sub("control")
-    if cf is not None:
-        control = ControlGains(
-            rho=cf.number("rho", control.rho, positive=True),
-            view_angle_gain_per_s=cf.number("view_angle_gain", control.view_angle_gain_per_s, positive=True),
-            max_footprint_step_m=cf.number("max_footprint_step_m", control.max_footprint_step_m, positive=True),
-            rate_hz=cf.number("rate_hz", control.rate_hz, positive=True, maximum=100.0),
-            response_time_s=cf.number("response_time_s", control.response_time_s, minimum=0.0),
-        )
-        cf.done()
+    avoidance = parse_avoidance(top.sub("avoidance"))
+    control = parse_control(top.sub("control"))
 
     raw_drones = top.raw("drone")
     if not isinstance(raw_drones, list) or not raw_drones:
@@ -258,6 +238,36 @@ def _parse(data: Mapping[str, Any], source: str, base_dir: Path) -> Scenario:
     if avoidance is not None:
         _check_start_separation(drones, avoidance, source)
     return Scenario(name, region, density, objective, tuple(drones), avoidance, control, origin, source)
+
+
+def parse_avoidance(av: Fields | None) -> Avoidance | None:
+    """An ``[avoidance]`` table (r, R, distance) or None when absent."""
+    if av is None:
+        return None
+    avoidance = Avoidance(
+        av.number("r", positive=True), av.number("R", positive=True),
+        av.string("distance", "horizontal", choices=("horizontal", "3d")),
+    )
+    if not avoidance.R_m > avoidance.r_m:
+        raise av.fail("R", f"must be larger than r ({avoidance.R_m} <= {avoidance.r_m})")
+    av.done()
+    return avoidance
+
+
+def parse_control(cf: Fields | None, base: ControlGains | None = None) -> ControlGains:
+    """A ``[control]`` table of gains; absent keys keep ``base`` (the defaults)."""
+    control = base or ControlGains()
+    if cf is None:
+        return control
+    control = ControlGains(
+        rho=cf.number("rho", control.rho, positive=True),
+        view_angle_gain_per_s=cf.number("view_angle_gain", control.view_angle_gain_per_s, positive=True),
+        max_footprint_step_m=cf.number("max_footprint_step_m", control.max_footprint_step_m, positive=True),
+        rate_hz=cf.number("rate_hz", control.rate_hz, minimum=1.0, maximum=50.0),
+        response_time_s=cf.number("response_time_s", control.response_time_s, minimum=0.0),
+    )
+    cf.done()
+    return control
 
 
 def _objective(f: Fields | None, source: str) -> Objective:
@@ -294,7 +304,8 @@ def _deg_pair(f: Fields, name: str, default_rad: tuple[float, float]) -> tuple[f
     return (math.radians(lo), math.radians(hi))
 
 
-def _limits(f: Fields | None, base: Limits) -> Limits:
+def parse_limits(f: Fields | None, base: Limits) -> Limits:
+    """A ``[limits]`` table (degrees where the key says so); absent keys keep ``base``."""
     if f is None:
         return base
     limits = Limits(
@@ -325,7 +336,8 @@ def _limits(f: Fields | None, base: Limits) -> Limits:
     return limits
 
 
-def _camera(f: Fields | None, base: CameraSpec, source: str) -> CameraSpec:
+def parse_camera(f: Fields | None, base: CameraSpec, source: str = "") -> CameraSpec:
+    """A ``[camera]`` table; absent keys keep ``base``."""
     if f is None:
         return base
     spec = CameraSpec(
@@ -340,8 +352,8 @@ def _camera(f: Fields | None, base: CameraSpec, source: str) -> CameraSpec:
 
 def _drone(f: Fields, limits_base: Limits, camera_base: CameraSpec, control: ControlGains) -> DroneSpec:
     drone_id = f.integer("id", minimum=1)
-    limits = _limits(f.sub("limits"), limits_base)
-    camera = _camera(f.sub("camera"), camera_base, f.source)
+    limits = parse_limits(f.sub("limits"), limits_base)
+    camera = parse_camera(f.sub("camera"), camera_base, f.source)
     state = CameraState(
         x=f.number("x"),
         y=f.number("y"),
