@@ -1,0 +1,142 @@
+"""Land, RTL, auto-disarm, GCS/data-link failsafes, geofence, several instances, GCS link, truth file."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from sitl_mock.control import ControlClient
+
+from .conftest import MavClient, SitlProcess, free_udp_ports, wait_for
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+ACCEPTED = 0
+
+
+def _airborne(c: MavClient, cc: ControlClient, autopilot: str, alt: float) -> None:
+    if autopilot == "ardupilot":
+        assert c.command(176, 1, 4).result == ACCEPTED
+    assert c.command(400, 1).result == ACCEPTED
+    if autopilot == "px4":
+        assert c.command(22, math.nan, 0, 0, math.nan, math.nan, math.nan, 488.0 + alt).result == ACCEPTED
+    else:
+        assert c.command(22, 0, 0, 0, 0, 0, 0, alt).result == ACCEPTED
+    assert wait_for(lambda: cc.truth(0)["z"] > alt - 0.3, 15.0)
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_rtl_returns_home_and_lands_then_disarms(sitl_factory: Callable[..., SitlProcess],
+                                                 mav_factory: Callable[..., MavClient], autopilot: str) -> None:
+    alt_param = "RTL_RETURN_ALT=8" if autopilot == "px4" else "RTL_ALT=800"
+    sp = sitl_factory(autopilot=autopilot, extra=["--speed", "8", "--param", alt_param])
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    with ControlClient(sp.control_port) as cc:
+        _airborne(c, cc, autopilot, 5.0)
+        if autopilot == "ardupilot":  # fly away in GUIDED with a position target
+            c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0x0DF8, 20, 10, -5, 0, 0, 0, 0, 0, 0, 0, 0)
+        else:
+            streamer = c.stream(20, 10, -5, 0, 0, 0, 0, 0, 0, 0, 0, type_mask=0x0DF8)
+            time.sleep(0.1)
+            assert c.command(176, 129, 6, 0).result == ACCEPTED
+        assert wait_for(lambda: math.dist(cc.truth(0)["local_ned"], (20, 10, -5)) < 0.5, 10.0)
+        assert c.command(20).result == ACCEPTED
+        if autopilot == "px4":
+            streamer.stop()
+        assert wait_for(lambda: cc.truth(0)["z"] > 7.5, 10.0)  # climbs to the RTL altitude first
+        assert wait_for(lambda: cc.truth(0)["landed"], 20.0)
+        ned = cc.truth(0)["local_ned"]
+        assert math.hypot(ned[0], ned[1]) < 1.0  # at home
+        assert wait_for(lambda: not cc.truth(0)["armed"], 10.0)
+
+
+def test_px4_land_and_preflight_auto_disarm(sitl_factory: Callable[..., SitlProcess],
+                                            mav_factory: Callable[..., MavClient]) -> None:
+    sp = sitl_factory(autopilot="px4", extra=["--speed", "8"])
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    with ControlClient(sp.control_port) as cc:
+        assert c.command(400, 1).result == ACCEPTED
+        t0 = time.monotonic()
+        assert wait_for(lambda: not cc.truth(0)["armed"], 5.0)  # COM_DISARM_PRFLT = 10 s sim
+        assert 1.0 < (time.monotonic() - t0) * 8 < 14.0
+        _airborne(c, cc, "px4", 4.0)
+        assert c.command(21).result == ACCEPTED
+        assert cc.truth(0)["mode"] == "AUTO.LAND"
+        assert c.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 4) is not None  # LANDING
+        assert wait_for(lambda: cc.truth(0)["landed"], 15.0)
+        assert wait_for(lambda: not cc.truth(0)["armed"], 3.0)
+
+
+def test_ardupilot_gcs_failsafe_and_px4_geofence(sitl_factory: Callable[..., SitlProcess],
+                                                mav_factory: Callable[..., MavClient]) -> None:
+    sp = sitl_factory(autopilot="ardupilot", extra=["--speed", "5", "--param", "FS_GCS_ENABLE=5"])
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    with ControlClient(sp.control_port) as cc:
+        c.mav.heartbeat_send(6, 8, 0, 0, 0)  # a ground station is there ...
+        _airborne(c, cc, "ardupilot", 5.0)
+        # ... and then silent: FS_GCS_TIMEOUT = 5 s sim -> LAND
+        assert wait_for(lambda: cc.truth(0)["mode"] == "LAND", 4.0)
+        assert cc.truth(0)["failsafe"] == "GCS lost"
+    sp2 = sitl_factory(autopilot="px4", extra=["--speed", "5", "--param", "GF_MAX_HOR_DIST=15", "--param",
+                                               "GF_ACTION=2"])
+    c2 = mav_factory(sp2.ports[0])
+    c2.wait_heartbeat()
+    with ControlClient(sp2.control_port) as cc:
+        _airborne(c2, cc, "px4", 4.0)
+        with c2.stream(0, 0, 0, 5.0, 0, 0, 0, 0, 0, 0, 0):
+            time.sleep(0.1)
+            assert c2.command(176, 129, 6, 0).result == ACCEPTED
+            assert wait_for(lambda: cc.truth(0)["mode"] != "OFFBOARD", 8.0, 0.02)
+        tr = cc.truth(0)
+        assert tr["mode"] == "AUTO.LOITER" and tr["failsafe"] == "geofence"
+        assert 14.0 < tr["local_ned"][0] < 22.0
+
+
+def test_instances_ports_gcs_link_truth_and_sigterm(tmp_path: Path) -> None:
+    from .conftest import start_sitl, stop_sitl_proc
+
+    gcs_port = free_udp_ports(1)[0]
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port))
+    gcs.settimeout(0.5)
+    truth = tmp_path / "truth.jsonl"
+    gcs_local = free_udp_ports(1)[0]
+    sp = start_sitl(instances=3, autopilot="px4",
+                    extra=["--spawn", "0,0;30,0;0,-40", "--truth", str(truth), "--gcs-port", str(gcs_port),
+                           "--gcs-local-port-base", str(gcs_local), "--home", "-35.36,149.16,580"])
+    try:
+        assert "instances=3" in sp.ready_line
+        sysids: set[int] = set()
+        t_end = time.monotonic() + 5
+        while time.monotonic() < t_end and len(sysids) < 3:
+            try:
+                data, addr = gcs.recvfrom(2048)
+            except TimeoutError:
+                continue
+            sysids.add(data[5])
+            assert addr[1] in (gcs_local, gcs_local + 1, gcs_local + 2)
+        assert sysids == {1, 2, 3}
+        with ControlClient(sp.control_port) as cc:
+            t2 = cc.truth(2)
+            assert t2["sysid"] == 3 and t2["x"] == pytest.approx(0.0) and t2["y"] == pytest.approx(-40.0)
+            assert t2["lat"] < -35.36  # 40 m south of the origin
+            assert cc.truth(1)["x"] == pytest.approx(30.0)
+        time.sleep(0.5)
+    finally:
+        gcs.close()
+        sp.proc.send_signal(signal.SIGTERM)
+        rc = sp.proc.wait(timeout=5)
+        stop_sitl_proc(sp.proc)
+    assert rc == 0
+    records = [json.loads(line) for line in truth.read_text().splitlines()]
+    assert {r["instance"] for r in records} == {0, 1, 2}
+    assert all(r["z"] == 0.0 for r in records)

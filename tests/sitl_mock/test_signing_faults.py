@@ -1,0 +1,154 @@
+"""MAVLink 2 signing and every fault of the control interface (pymavlink, subprocess)."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from sitl_mock.control import ControlClient, ControlError
+
+from .conftest import PX4_OFFBOARD, PX4_POSCTL, MavClient, SitlProcess, wait_for
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+ACCEPTED, TEMP_REJECTED = 0, 1
+KEY = bytes(range(32))
+
+
+def _local_port(sp: SitlProcess) -> int:
+    return int(sp.args[sp.args.index("--local-port-base") + 1])
+
+
+def test_signing(sitl_factory: Callable[..., SitlProcess], mav_factory: Callable[..., MavClient],
+                 tmp_path: Path) -> None:
+    keyfile = tmp_path / "key.hex"
+    keyfile.write_text(KEY.hex() + "\n")
+    sp = sitl_factory(autopilot="px4", extra=["--signing-key", str(keyfile)])
+    good = mav_factory(sp.ports[0], key=KEY)
+    hb = good.wait_heartbeat()
+    assert hb.get_signed()  # the vehicle signs what it sends
+    ack = good.command(400, 1)
+    assert ack is not None and ack.result == ACCEPTED
+    with ControlClient(sp.control_port) as cc:
+        before = cc.truth(0)["links"][0]
+        # unsigned and wrongly signed frames from another address: rejected, counted, reply address kept
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        attacker.bind(("127.0.0.1", 0))
+        try:
+            enc = mavlink2.MAVLink(None, 250, 190)
+            disarm = enc.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0)
+            attacker.sendto(disarm.pack(enc), ("127.0.0.1", _local_port(sp)))
+            bad = mavlink2.MAVLink(None, 250, 190)
+            bad.signing.secret_key = bytes(32)
+            bad.signing.sign_outgoing = True
+            bad.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+            attacker.sendto(disarm.pack(bad), ("127.0.0.1", _local_port(sp)))
+            assert wait_for(lambda: cc.truth(0)["links"][0]["rx_badsig_rejected"] >= 1, 2.0)
+            after = cc.truth(0)["links"][0]
+            assert after["rx_unsigned_rejected"] == before["rx_unsigned_rejected"] + 1
+            assert after["remote"] == before["remote"]  # replies still go to the signed client
+            assert cc.truth(0)["armed"]  # the forged disarm did nothing
+        finally:
+            attacker.close()
+    # an unsigned client on the same port still hears the (signed) telemetry but gets no command through
+    good.close()
+    plain = mav_factory(sp.ports[0])
+    assert plain.recv("HEARTBEAT", 3) is not None
+    assert plain.command(400, 0, 21196, timeout_s=1.5) is None  # forced disarm: no ACK, not executed
+    with ControlClient(sp.control_port) as cc:
+        assert cc.truth(0)["armed"]
+        assert cc.truth(0)["links"][0]["rx_unsigned_rejected"] >= 2
+
+
+def test_loss_blackout_latency(sitl_factory: Callable[..., SitlProcess],
+                               mav_factory: Callable[..., MavClient]) -> None:
+    sp = sitl_factory(autopilot="px4")
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    with ControlClient(sp.control_port) as cc:
+        cc.set_fault(0, loss_pct=100)
+        c.drain()
+        time.sleep(0.2)
+        c.drain()
+        assert c.recv("HEARTBEAT", 1.5) is None
+        cc.set_fault(0, loss_pct=0, blackout_s=1.0)
+        t0 = time.monotonic()
+        c.drain()
+        assert c.recv("ATTITUDE", 0.5) is None
+        assert c.recv("ATTITUDE", 2.0) is not None
+        assert 0.8 < time.monotonic() - t0 < 1.5
+        cc.set_fault(0, latency_ms=250)
+        time.sleep(0.4)
+        t0 = time.monotonic()
+        ack = c.command(512, 148)
+        rtt = time.monotonic() - t0
+        assert ack is not None and rtt >= 0.5  # 250 ms each way
+        cc.clear_faults(0)
+        t0 = time.monotonic()
+        assert c.command(512, 148) is not None
+        assert time.monotonic() - t0 < 0.3
+        cc.set_fault(0, loss_pct=30)
+        time.sleep(1.0)
+        links = cc.truth(0)["links"][0]
+        assert links["tx_dropped"] > 0
+        with pytest.raises(ControlError):
+            cc.set_fault(5, loss_pct=1)
+
+
+def test_gps_loss(sitl_factory: Callable[..., SitlProcess], mav_factory: Callable[..., MavClient]) -> None:
+    sp = sitl_factory(autopilot="px4", extra=["--speed", "3"])
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    with ControlClient(sp.control_port) as cc:
+        cc.set_fault(0, gps_loss=True)
+        c.drain()
+        gps = c.recv("GPS_RAW_INT", 3)
+        assert gps is not None and gps.fix_type < 2
+        c.drain()
+        assert c.recv("GLOBAL_POSITION_INT", 1.0) is None  # no global position without GPS
+        assert c.command(400, 1).result == TEMP_REJECTED  # arming refused without a fix
+        cc.set_fault(0, gps_loss=False)
+        assert c.command(400, 1).result == ACCEPTED
+        assert c.command(22, *([math.nan] * 7)).result == ACCEPTED
+        assert wait_for(lambda: cc.truth(0)["z"] > 2.0, 10.0)
+        cc.set_fault(0, gps_loss=True)
+        assert wait_for(lambda: cc.truth(0)["mode"] == "AUTO.LAND", 5.0)  # position lost: land
+        assert cc.truth(0)["failsafe"] == "GPS lost"
+
+
+def test_gimbal_stuck_and_dropped_ack_and_pilot(sitl_factory: Callable[..., SitlProcess],
+                                                mav_factory: Callable[..., MavClient]) -> None:
+    sp = sitl_factory(autopilot="px4")
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    with ControlClient(sp.control_port) as cc:
+        assert c.command(1001, -2, -2, -1, -1, 0, 0, 0).result == ACCEPTED
+        cc.set_fault(0, gimbal_stuck=True)
+        assert c.command(1000, -30, 0, math.nan, math.nan, 12, 0, 0).result == ACCEPTED
+        time.sleep(0.6)
+        assert cc.truth(0)["gimbal_joints_deg"]["pitch"] == pytest.approx(-90.0)
+        cc.set_fault(0, gimbal_stuck=False)
+        assert wait_for(lambda: abs(cc.truth(0)["gimbal_joints_deg"]["pitch"] + 30) < 0.1, 3.0)
+        # the ACK of the next ARM command is dropped, the command still takes effect
+        cc.set_fault(0, drop_ack_for=400, drop_ack_count=1)
+        assert c.command(400, 1, timeout_s=1.0) is None
+        assert cc.truth(0)["armed"]
+        assert c.command(400, 1).result == ACCEPTED  # the retry is acknowledged
+        # a pilot takes over out of OFFBOARD: reported in HEARTBEAT
+        for _ in range(5):
+            c.send_velocity(0, 0, 0)
+            time.sleep(0.05)
+        assert c.command(176, 129, 6, 0).result == ACCEPTED
+        assert c.recv("HEARTBEAT", 3, lambda m: m.get_srcComponent() == 1 and m.custom_mode == PX4_OFFBOARD)
+        r = cc.pilot_mode(0, "POSCTL")
+        assert r["result"] == ACCEPTED and r["mode"] == "POSCTL"
+        c.send_velocity(0, 0, 0)  # the stream goes on; the vehicle stays where the pilot put it
+        assert c.recv("HEARTBEAT", 3, lambda m: m.get_srcComponent() == 1 and m.custom_mode == PX4_POSCTL)
+        with pytest.raises(ControlError):
+            cc.pilot_mode(0, "NOT_A_MODE")
