@@ -1,4 +1,4 @@
-"""``ptzcov sim``: the kinematic run, the §6 JSON contract on stdout, figures, and the not-yet-built mode."""
+"""``ptzcov sim``: the kinematic run, the §6 JSON contract on stdout, figures, and the full mode's input check."""
 
 from __future__ import annotations
 
@@ -10,10 +10,12 @@ from click.testing import CliRunner
 from companion.sim_cli import sim_command
 
 
-def test_without_kinematic_it_says_what_is_missing_and_exits_2() -> None:
-    result = CliRunner().invoke(sim_command, ["paper-case-3"])
-    assert result.exit_code == 2
-    assert "--kinematic" in result.output
+def test_full_mode_refuses_an_unknown_scenario_before_starting_anything(tmp_path: Path) -> None:
+    # the full simulation itself is tested end to end in tests/e2e, on free ports
+    result = CliRunner().invoke(sim_command, ["no-such-scenario", "--run-dir", str(tmp_path / "run")])
+    assert result.exit_code == 1
+    assert "no such file" in result.output
+    assert not (tmp_path / "run").exists()
 
 
 def test_json_summary_is_the_only_stdout_and_follows_design_6(tmp_path: Path) -> None:

@@ -1,0 +1,503 @@
+"""The companion application: one asyncio process per drone.
+
+``CompanionApp(config).run(stop)`` connects the vehicle link (its own reader, heartbeat and setpoint
+threads), the gimbal manager and camera clients, and the mesh node (Zenoh callbacks hand events into the
+loop with ``AsyncioSink``), then runs, in one TaskGroup:
+
+* the **control loop** (``FixedRateLoop`` at ``control.rate_hz``): read-back -> mesh state out ->
+  controller -> velocity command (picked up by the 20 Hz setpoint thread, which never waits for the loop)
+  and gimbal/zoom targets -> flight record;
+* the **action worker**: operator commands (start, hold, land, rtl) run one at a time in threads, so a
+  30-second take-off never blocks the loop;
+* the **zoom worker**: acknowledged zoom commands off the loop;
+* **housekeeping** (1 Hz): status to the operator, mesh-silence watch.
+
+Shutdown (``stop`` set by SIGINT/SIGTERM): if in control, the vehicle is put in its hold mode; the gimbal
+is released; the mesh session and the link are closed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from dataclasses import replace
+from typing import Any
+
+from companion.coverage.camera import CameraSpec
+from companion.coverage.view_angle import AngleReference
+from companion.node.clock import Clock, ScaledClock
+from companion.node.config import CompanionConfig
+from companion.node.loop import FixedRateLoop
+from companion.node.states import IN_CONTROL, FlightState, accept, stagger_altitude_m, status_mode
+from companion.node.tick import ControlCore, MapRefused, ReadBack, mesh_to_controller_neighbour, parse_operator_map
+from companion.record.format import RecordWriter
+
+log = logging.getLogger("companion")
+
+
+class CompanionApp:
+    """One drone's companion. See the module docstring."""
+
+    def __init__(self, config: CompanionConfig, clock: Clock | None = None) -> None:
+        self.config = config
+        self.clock = clock or ScaledClock(config.time_scale)
+        self.state = FlightState.CONNECTING
+        self.paused_reason: str | None = "starting"
+        self.link: Any = None
+        self.gimbal: Any = None
+        self.camera_client: Any = None
+        self.node: Any = None
+        self.core: ControlCore | None = None
+        self.record: RecordWriter | None = None
+        self.loop_runner = FixedRateLoop(self.clock, config.gains.rate_hz)
+        self._actions: asyncio.Queue[tuple[str, Any]] = asyncio.Queue()
+        self._busy = False
+        self._zoom_target: float | None = None
+        self._zoom_event = asyncio.Event()
+        self._t0 = self.clock.now()
+        self._last = None
+        self._stagger: tuple[float, str] | None = None
+        self._mesh_ok_since: float | None = None
+        self._mesh_silent = False
+        self._cost_share = 0.0
+        self._grad_norm = 0.0
+        self._aloop: asyncio.AbstractEventLoop | None = None
+
+    # ------------------------------------------------------------------ helpers
+    def t(self) -> float:
+        """Simulated seconds since start."""
+        return self.clock.now() - self._t0
+
+    def _set_state(self, new: FlightState, detail: str = "") -> None:
+        if new is self.state:
+            return
+        log.info("state %s -> %s", self.state.value, new.value, extra={"event": "state", "from": self.state.value,
+                                                                         "to": new.value, "detail": detail})
+        self.state = new
+        if self.record is not None:
+            self.record.write("event", t=self.t(), event="state", detail=f"{new.value} {detail}".strip())
+
+    def _event(self, name: str, detail: str) -> None:
+        log.info("%s: %s", name, detail, extra={"event": name})
+        if self.record is not None:
+            self.record.write("event", t=self.t(), event=name, detail=detail)
+
+    # ------------------------------------------------------------------ set-up
+    def _open_vehicle(self) -> None:
+        from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink
+        from gimbal.camera import CameraClient
+        from gimbal.manager import GimbalManagerClient
+
+        c, v, k = self.config, self.config.vehicle, self.config.time_scale
+        link_cfg = LinkConfig(
+            connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
+            setpoint_rate_hz=v.setpoint_rate_hz * k, signing_key_path=v.signing_key,
+            heartbeat_timeout_s=max(1.0, 3.0 / k),
+        )
+        self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
+        if v.check_failsafe:
+            self.link.check_failsafe(override=v.failsafe_override)
+        self.gimbal = GimbalManagerClient(self.link, component=v.gimbal_component, rate_hz=10.0 * k)
+        drivable = {"x", "y", "z", "yaw"}
+        limits = c.limits
+        try:
+            glim = self.gimbal.discover()
+            drivable |= set(self.gimbal.drivable_variables) - {"focal"}
+            lo, hi = glim.pan_range_rad
+            tlo, thi = glim.tilt_range_rad
+            limits = replace(limits, pan_rad=(max(lo, limits.pan_rad[0]), min(hi, limits.pan_rad[1])),
+                             tilt_rad=(max(tlo, limits.tilt_rad[0]), min(thi, limits.tilt_rad[1])))
+        except Exception as exc:  # no gimbal manager: fly with a fixed camera
+            log.warning("no gimbal: %s", exc)
+            self.gimbal = None
+        spec = c.camera
+        self.camera_client = CameraClient(self.link, component=v.camera_component, focal_range_mm=c.focal_range_mm)
+        try:
+            found = self.camera_client.discover()
+            spec = spec or found
+            if self.camera_client.can_zoom:
+                drivable.add("focal")
+            with contextlib.suppress(Exception):
+                self.link.set_message_interval("CAMERA_SETTINGS", 10.0, v.camera_component)
+        except Exception as exc:
+            log.warning("no camera information: %s", exc)
+            self.camera_client.close()
+            self.camera_client = None
+        if self.gimbal is not None:
+            self.gimbal.on_control_lost.append(lambda who: self._from_thread(self._event, "gimbal_lost", str(who)))
+        self.link.on_control_lost.append(lambda mode: self._from_thread(self._on_takeover, mode))
+        self.core = ControlCore(c, spec or CameraSpec(), frozenset(drivable), limits)
+        log.info("vehicle ready: %s, drivable %s", self.link.autopilot.name, sorted(drivable),
+                 extra={"event": "vehicle"})
+
+    def _open_mesh(self) -> None:
+        from mesh import AsyncioSink, DroneMeshNode, MeshConfig
+
+        assert self._aloop is not None
+        cfg = MeshConfig.from_dict(self.config.mesh)
+        self.node = DroneMeshNode(cfg, self.config.drone_id, origin=self.config.origin,
+                                  sink=AsyncioSink(self._aloop, self._on_mesh_event))
+        self.node.start()
+
+    def _from_thread(self, fn: Any, *args: Any) -> None:
+        if self._aloop is not None:
+            with contextlib.suppress(RuntimeError):
+                self._aloop.call_soon_threadsafe(fn, *args)
+
+    # ------------------------------------------------------------------ run
+    async def run(self, stop: asyncio.Event) -> int:
+        """Run until ``stop``; returns the process exit code."""
+        self._aloop = asyncio.get_running_loop()
+        c = self.config
+        if c.record_path:
+            self.record = RecordWriter(c.record_path)
+        try:
+            await asyncio.to_thread(self._open_vehicle)
+            await asyncio.to_thread(self._open_mesh)
+            assert self.core is not None
+            if self.record is not None:
+                sp = self.core.camera
+                self.record.header(
+                    drone_id=c.drone_id, swarm=c.swarm, origin=list(c.origin), free=sorted(self.core.free),
+                    camera={"sensor_length_mm": sp.sensor_length_mm, "sensor_width_mm": sp.sensor_width_mm,
+                            "pixels_length": sp.pixels_length, "pixels_width": sp.pixels_width},
+                    limits={"altitude_m": list(c.limits.altitude_m), "focal_mm": list(c.limits.focal_mm),
+                            "max_speed_m_s": c.limits.max_speed_m_s},
+                    geofence=[list(p) for p in c.geofence.exterior.coords[:-1]],
+                    avoidance=None if c.avoidance is None else {"r": c.avoidance.r_m, "R": c.avoidance.R_m,
+                                                                 "distance": c.avoidance.distance},
+                    rate_hz=c.gains.rate_hz, time_scale=c.time_scale,
+                )
+            self._set_state(FlightState.READY)
+            self._mesh_ok_since = self.clock.now()
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self.loop_runner.run(self._tick, stop))
+                tg.create_task(self._action_worker(stop))
+                tg.create_task(self._zoom_worker(stop))
+                tg.create_task(self._housekeeping(stop))
+            return 0
+        finally:
+            await asyncio.to_thread(self._shutdown)
+
+    def _shutdown(self) -> None:
+        """Leave the vehicle holding, release the gimbal, close everything (each step on its own)."""
+        was = self.state
+        self.state = FlightState.STOPPED
+        if self.link is not None and self.link.in_control:
+            try:
+                self.link.hold()
+                log.info("shutdown: vehicle left holding", extra={"event": "shutdown"})
+            except Exception as exc:
+                log.error("shutdown: hold failed: %s", exc)
+        for closer in (self.gimbal, self.camera_client):
+            if closer is not None:
+                with contextlib.suppress(Exception):
+                    closer.close()
+        if self.node is not None:
+            with contextlib.suppress(Exception):
+                self.node.close()
+        if self.link is not None:
+            with contextlib.suppress(Exception):
+                self.link.close()
+        if self.record is not None:
+            self.record.write("event", t=self.t(), event="stopped", detail=was.value)
+            self.record.close()
+
+    # ------------------------------------------------------------------ the control tick
+    def _readback(self) -> tuple[ReadBack | None, str | None]:
+        st = self.link.state()
+        if st.x_m is None or st.position_time_s is None:
+            return None, "no position"
+        age = (time.monotonic() - st.position_time_s) * self.config.time_scale
+        heading = st.heading_rad if st.heading_rad is not None else 0.0
+        yaw, pan, tilt = heading, 0.0, 0.0
+        if self.gimbal is not None:
+            rb = self.gimbal.readback()
+            if rb is not None:
+                yaw, pan, tilt = rb.yaw_rad, rb.pan_rad, rb.tilt_rad
+        focal = None
+        if self.camera_client is not None:
+            focal = self.camera_client.focal_mm
+        if focal is None:
+            focal = 8.0 if self.core is None else float(min(max(8.0, self.core.limits.focal_mm[0]),
+                                                            self.core.limits.focal_mm[1]))
+        values = (st.x_m, st.y_m, st.z_m, st.vx_m_s or 0.0, st.vy_m_s or 0.0, st.vz_m_s or 0.0, yaw, pan, tilt, focal)
+        if not all(v is not None and math.isfinite(v) for v in values):
+            return None, "non-finite telemetry"
+        rb_ = ReadBack(*[float(v) for v in values])
+        if age > self.config.vehicle.stale_telemetry_s:
+            return rb_, f"telemetry {age:.1f} s old"
+        if not self.link.health().connected:
+            return rb_, "autopilot link lost"
+        return rb_, None
+
+    def _tick(self, now: float, dt: float) -> None:
+        core, node, link = self.core, self.node, self.link
+        assert core is not None
+        link.report_healthy()
+        rb, problem = self._readback()
+        if rb is None:
+            self._hold_in_place(problem or "no read-back")
+            return
+        state = rb.camera_state()
+        fp = core.footprint(state)
+        with contextlib.suppress(Exception):  # an unpublishable state must not stop the loop
+            node.publish_state(x=rb.x_m, y=rb.y_m, z=rb.z_m, yaw=rb.yaw_rad, pan=rb.pan_rad, tilt=rb.tilt_rad,
+                               focal_mm=rb.focal_mm, vx=rb.vx_m_s, vy=rb.vy_m_s, vz=rb.vz_m_s,
+                               speed_limit_m_s=core.limits.max_speed_m_s, footprint=fp,
+                               camera=_mesh_camera(core.camera))
+        if self.state is FlightState.STAGGERING:
+            self._stagger_tick(rb)
+            return
+        if self.state is not FlightState.COVERING:
+            return
+        if problem is None and self._mesh_silent:
+            problem = "mesh silent"
+        if problem is None and not core.ready:
+            problem = "no operator map"
+        if problem is not None:
+            self._hold_in_place(problem)
+            return
+        if self.paused_reason is not None:
+            self._event("resumed", f"inputs back after: {self.paused_reason}")
+            self.paused_reason = None
+            core.reset_targets(rb)
+        hlc = node.now()
+        cov = node.neighbours.coverage_neighbours(fp, hlc)
+        ids = {n.drone_id for n in cov}
+        nbrs = [mesh_to_controller_neighbour(n, True) for n in cov]
+        av = self.config.avoidance
+        if av is not None:
+            for n in node.neighbours.avoidance_neighbours((rb.x_m, rb.y_m, rb.z_m), av.R_m, hlc, av.distance):
+                if n.drone_id not in ids:
+                    nbrs.append(mesh_to_controller_neighbour(n, False))
+        out = core.step(rb, nbrs, dt)
+        cmd = out.command
+        k = self.config.time_scale
+        vx, vy, vz = cmd.velocity_enu_m_s
+        link.set_velocity(vx, vy, vz, cmd.yaw_rate_rad_s, validity_s=0.5 / k)
+        if self.gimbal is not None and self.gimbal.in_control:
+            with contextlib.suppress(Exception):
+                self.gimbal.set_target(out.pan_target_rad, out.tilt_target_rad)
+        if "focal" in core.free and self.camera_client is not None:
+            self._zoom_target = out.focal_target_mm
+            self._zoom_event.set()
+        d = cmd.diagnostics
+        self._cost_share = float(d.cost_share)
+        self._grad_norm = float(math.sqrt(float((d.gradient ** 2).sum())))
+        if self.record is not None:
+            self.record.write(
+                "tick", t=self.t(), dt=dt, state="covering",
+                own=[rb.x_m, rb.y_m, rb.z_m, rb.yaw_rad, rb.pan_rad, rb.tilt_rad, rb.focal_mm],
+                vel=[rb.vx_m_s, rb.vy_m_s, rb.vz_m_s], cmd=list(cmd.rates()),
+                targets=[out.pan_target_rad, out.tilt_target_rad, out.focal_target_mm],
+                neighbours=[list(p) for p in out.neighbours_used], cost_share=self._cost_share,
+                grad_norm=self._grad_norm, limits=sorted(d.active_limits),
+                setpoint_gap_s=link.streamer.max_gap_s * k,
+            )
+
+    def _hold_in_place(self, why: str) -> None:
+        """Inputs lost while in control: zero velocity (the stream keeps going), say so once."""
+        if self.link.in_control:
+            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+        if self.state is FlightState.COVERING and self.paused_reason != why:
+            self._event("paused", why)
+            self.paused_reason = why
+
+    def _stagger_tick(self, rb: ReadBack) -> None:
+        assert self._stagger is not None
+        target_m, then = self._stagger
+        err = target_m - rb.z_m
+        lim = self.config.limits.max_climb_m_s
+        if abs(err) < 1.0:
+            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+            self._stagger = None
+            self._actions.put_nowait(("handover", then))
+            return
+        vz = max(-lim, min(lim, 0.8 * err))
+        self.link.set_velocity(0.0, 0.0, vz, 0.0, validity_s=0.5 / self.config.time_scale)
+
+    # ------------------------------------------------------------------ mesh events (in the loop)
+    def _on_mesh_event(self, ev: Any) -> None:
+        from mesh.events import CommandReceived, ConfigChanged, ViewAngleChanged
+
+        try:
+            if isinstance(ev, ConfigChanged):
+                self._on_map(ev.config)
+            elif isinstance(ev, ViewAngleChanged):
+                self._on_view_angle(ev.config)
+            elif isinstance(ev, CommandReceived):
+                self._on_command(ev.command)
+        except Exception:
+            log.exception("mesh event %s failed", type(ev).__name__)
+
+    def _on_map(self, msg: Any) -> None:
+        assert self.core is not None
+        try:
+            m = parse_operator_map(msg, self.config.geofence, self.config.origin)
+        except MapRefused as exc:
+            self._event("map_refused", str(exc))
+            return
+        self.core.set_map(m)
+        self._event("map", f"density configuration {m.version} in force")
+        if self.record is not None:
+            self.record.write("map", t=self.t(), version=list(m.version), region=[list(p) for p in m.region_ring],
+                              density=m.density_table, baseline=m.baseline_m2_per_px,
+                              aoi_threshold=m.aoi_threshold, target=m.target_coverage)
+
+    def _on_view_angle(self, msg: Any) -> None:
+        assert self.core is not None
+        refs = {name: AngleReference(float(getattr(msg, name)), 0.0)
+                for name in ("yaw", "pan", "tilt") if getattr(msg, name) is not None}
+        self.core.set_view_angles(refs, msg.gain)
+        self._event("view_angle", ", ".join(f"{k}={math.degrees(v.angle_rad):.1f}°" for k, v in refs.items())
+                    or "cleared")
+
+    def _on_command(self, cmd: Any) -> None:
+        ok, why = accept(self.state, cmd.action, self._busy)
+        self.node.ack(cmd, accepted=ok, detail=why)
+        self._event("command", f"{cmd.action}: {'accepted' if ok else 'refused'} ({why})")
+        if ok and not (cmd.action == "start" and why.startswith("already")):
+            self._actions.put_nowait((cmd.action, None))
+
+    def _on_takeover(self, mode: str) -> None:
+        if self.state in (FlightState.COVERING, FlightState.STAGGERING, FlightState.TAKING_OFF):
+            self._stagger = None
+            self._set_state(FlightState.TAKEN_OVER, f"vehicle switched to {mode}")
+
+    # ------------------------------------------------------------------ workers
+    async def _action_worker(self, stop: asyncio.Event) -> None:
+        while not stop.is_set():
+            try:
+                action, arg = await asyncio.wait_for(self._actions.get(), timeout=0.2)
+            except TimeoutError:
+                continue
+            self._busy = True
+            try:
+                await self._do(action, arg)
+            except Exception as exc:
+                self._event("action_failed", f"{action}: {exc}")
+                if self.state is FlightState.TAKING_OFF:
+                    self._set_state(FlightState.READY, "take-off failed")
+            finally:
+                self._busy = False
+
+    async def _do(self, action: str, arg: Any) -> None:
+        link = self.link
+        if action == "start":
+            st = link.state()
+            if not st.in_air or (st.z_m is not None and st.z_m < 1.0):
+                alt = self.config.flight.takeoff_altitude_m
+                if alt is None:
+                    raise RuntimeError("on the ground and no flight.takeoff_altitude_m configured")
+                self._set_state(FlightState.TAKING_OFF, f"to {alt:g} m")
+                await asyncio.to_thread(link.takeoff, alt, 120.0)
+            else:
+                await asyncio.to_thread(link.take_control, True)
+            await self._take_gimbal()
+            rb, _ = self._readback()
+            if rb is not None and self.core is not None:
+                self.core.reset_targets(rb)
+            self.paused_reason = "starting"
+            self._set_state(FlightState.COVERING)
+        elif action == "hold":
+            self._stagger = None
+            if link.in_control:
+                await asyncio.to_thread(link.hold)
+            self._set_state(FlightState.HOLDING)
+        elif action in ("land", "rtl"):
+            f = self.config.flight
+            rank = f.stagger_rank if f.stagger_rank is not None else self.config.drone_id - 1
+            target = stagger_altitude_m(f.stagger_base_m, f.stagger_step_m, rank)
+            target = min(max(target, self.config.limits.altitude_m[0]), self.config.limits.altitude_m[1])
+            if not link.state().in_air:
+                self._set_state(FlightState.READY, "on the ground")
+                return
+            if not link.in_control:
+                await asyncio.to_thread(link.take_control, True)
+            self._stagger = (target, action)
+            self._set_state(FlightState.STAGGERING, f"to {target:g} m, then {action}")
+        elif action == "handover":
+            if arg == "land":
+                await asyncio.to_thread(link.land)
+                self._set_state(FlightState.LANDING)
+            else:
+                await asyncio.to_thread(link.rtl)
+                self._set_state(FlightState.RETURNING)
+
+    async def _take_gimbal(self) -> None:
+        if self.gimbal is None or self.gimbal.in_control:
+            return
+        try:
+            await asyncio.to_thread(self.gimbal.take_control)
+        except Exception as exc:
+            self._event("gimbal_refused", str(exc))
+
+    async def _zoom_worker(self, stop: asyncio.Event) -> None:
+        while not stop.is_set():
+            try:
+                await asyncio.wait_for(self._zoom_event.wait(), timeout=0.2)
+            except TimeoutError:
+                continue
+            self._zoom_event.clear()
+            target = self._zoom_target
+            if target is None or self.camera_client is None:
+                continue
+            try:
+                await asyncio.to_thread(self.camera_client.set_focal, target)
+            except Exception as exc:
+                log.warning("zoom failed: %s", exc)
+
+    async def _housekeeping(self, stop: asyncio.Event) -> None:
+        while not stop.is_set():
+            await self.clock.sleep(1.0)
+            with contextlib.suppress(Exception):
+                self._check_mesh()
+                self._landed_check()
+                self._publish_status()
+
+    def _check_mesh(self) -> None:
+        info = self.node.session.info
+        connected = bool(list(info.routers_zid()) or list(info.peers_zid()))
+        now = self.clock.now()
+        if connected:
+            self._mesh_ok_since = now
+            if self._mesh_silent:
+                self._mesh_silent = False
+                self._event("mesh", "connected again")
+        elif (self._mesh_ok_since is not None and not self._mesh_silent
+              and now - self._mesh_ok_since > self.config.flight.mesh_silent_s):
+            self._mesh_silent = True
+            self._event("mesh", "silent: no router or peer connected")
+
+    def _landed_check(self) -> None:
+        if self.state in (FlightState.LANDING, FlightState.RETURNING):
+            st = self.link.state()
+            if not st.armed and not st.in_air:
+                self._set_state(FlightState.READY, "landed")
+
+    def _publish_status(self) -> None:
+        link = self.link
+        h = link.health()
+        k = self.config.time_scale
+        stats = self.loop_runner.stats
+        self.node.publish_status(
+            status_mode(self.state, self.paused_reason is not None), cost_share=self._cost_share,
+            gradient_norm=self._grad_norm,
+            link={"mavlink_age_s": (h.heartbeat_age_s or 0.0) * k, "connected": float(h.connected),
+                  "setpoint_gap_s": link.streamer.max_gap_s * k, "tick_rate_hz": stats.rate_hz(),
+                  "overruns": float(stats.overruns), "in_control": float(link.in_control)},
+        )
+
+    @property
+    def in_control_state(self) -> bool:
+        return self.state in IN_CONTROL
+
+
+def _mesh_camera(spec: CameraSpec) -> Any:
+    from mesh import CameraSpec as MeshCameraSpec
+
+    return MeshCameraSpec(spec.sensor_length_mm, spec.sensor_width_mm, spec.pixels_length, spec.pixels_width)

@@ -1,0 +1,67 @@
+"""The companion's flight states and which operator command is accepted in which state (pure).
+
+    connecting -> ready --start--> taking_off -> covering --hold--> holding --start--> covering
+                                    covering --land/rtl--> staggering -> landing | returning -> ready
+    any flying state --pilot/GCS mode change--> taken_over --start (explicit)--> covering
+
+``covering`` pauses itself (zero velocity, still streaming) while its inputs are lost (stale telemetry,
+mesh silent, no operator map) and resumes when they return; that is a flag, not a state.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class FlightState(StrEnum):
+    """Where the companion is in its flight."""
+
+    CONNECTING = "connecting"
+    READY = "ready"
+    TAKING_OFF = "taking_off"
+    COVERING = "covering"
+    HOLDING = "holding"
+    STAGGERING = "staggering"
+    LANDING = "landing"
+    RETURNING = "returning"
+    TAKEN_OVER = "taken_over"
+    STOPPED = "stopped"
+
+
+#: states in which the companion streams setpoints (it is in control)
+IN_CONTROL = frozenset({FlightState.COVERING, FlightState.STAGGERING})
+ACTIONS = ("start", "hold", "land", "rtl")
+
+
+def accept(state: FlightState, action: str, busy: bool) -> tuple[bool, str]:
+    """Whether ``action`` is accepted in ``state`` (``busy``: another action is still running), and why."""
+    if action not in ACTIONS:
+        return False, f"unknown action {action!r}"
+    if state in (FlightState.CONNECTING, FlightState.STOPPED):
+        return False, f"not ready ({state.value})"
+    if action == "start":
+        if busy:
+            return False, "another action is in progress"
+        if state in (FlightState.COVERING, FlightState.TAKING_OFF):
+            return True, f"already {state.value}"
+        return True, "starting"
+    if action == "hold":
+        return True, "holding"
+    # land / rtl: always accepted once flying or ready (a landed drone just stays)
+    return True, "staggered " + ("landing" if action == "land" else "return to launch")
+
+
+def status_mode(state: FlightState, paused: bool) -> str:
+    """The ``mode`` string published in DroneStatus (docs/mesh.md)."""
+    if state is FlightState.COVERING:
+        return "paused" if paused else "coverage"
+    return {
+        FlightState.READY: "idle", FlightState.HOLDING: "hold", FlightState.STAGGERING: "staggering",
+        FlightState.LANDING: "landing", FlightState.RETURNING: "rtl",
+    }.get(state, state.value)
+
+
+def stagger_altitude_m(base_m: float, step_m: float, rank: int) -> float:
+    """The altitude a drone of ``rank`` goes to before handing land/RTL to its autopilot: distinct per rank,
+    so drones descend (or return) at different heights and never through each other."""
+    return base_m + step_m * rank

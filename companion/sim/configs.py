@@ -1,0 +1,95 @@
+"""Per-drone companion configurations written from one scenario (``ptzcov sim`` splits it as DESIGN §4 says:
+the operator publishes where to look, each companion's own file holds what keeps its drone safe)."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from companion.coverage.limits import default_geofence
+from companion.coverage.scenario import DroneSpec, Scenario
+
+DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
+
+
+def toml_value(v: Any) -> str:
+    """One TOML value (strings, numbers, booleans, lists, inline tables)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError("TOML cannot hold non-finite numbers here")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def to_toml(doc: Mapping[str, Mapping[str, Any]]) -> str:
+    """A document of tables (one level) as TOML text."""
+    out = []
+    for table, items in doc.items():
+        out.append(f"[{table}]")
+        out.extend(f"{k} = {toml_value(v)}" for k, v in items.items() if v is not None)
+        out.append("")
+    return "\n".join(out)
+
+
+def companion_config(
+    scenario: Scenario, drone: DroneSpec, *, connection: str, mesh_endpoint: str, swarm: str,
+    operator_pub: Path, record_path: Path, time_scale: float, rate_hz: float | None, rank: int,
+) -> dict[str, dict[str, Any]]:
+    """The companion configuration of one scenario drone (a dict of TOML tables)."""
+    lim = drone.limits
+    origin = scenario.origin or DEFAULT_ORIGIN
+    fence = default_geofence(scenario.region, lim.geofence_margin_m)
+    doc: dict[str, dict[str, Any]] = {
+        "drone": {"id": drone.id, "free": sorted(drone.free),
+                  "keep_footprints_inside": scenario.objective.keep_footprints_inside},
+        "origin": {"lat_deg": origin[0], "lon_deg": origin[1], "alt_m": origin[2]},
+        "vehicle": {"connection": connection, "target_system": None, "connect_timeout_s": 30.0},
+        "mesh": {"swarm": swarm, "mode": "client", "connect": [mesh_endpoint], "lease_ms": 2000,
+                 "operator_public_key": str(operator_pub)},
+        "geofence": {"polygon": [[round(x, 3), round(y, 3)] for x, y in list(fence.exterior.coords)[:-1]]},
+        "limits": {
+            "max_speed_m_s": lim.max_speed_m_s, "max_climb_m_s": lim.max_climb_m_s,
+            "max_yaw_rate_deg_s": math.degrees(lim.max_yaw_rate_rad_s),
+            "max_gimbal_rate_deg_s": math.degrees(lim.max_gimbal_rate_rad_s),
+            "max_zoom_rate_mm_s": lim.max_zoom_rate_mm_s, "altitude_m": list(lim.altitude_m),
+            "focal_mm": list(lim.focal_mm), "pan_deg": [math.degrees(a) for a in lim.pan_rad],
+            "tilt_deg": [math.degrees(a) for a in lim.tilt_rad], "geofence_margin_m": lim.geofence_margin_m,
+        },
+        "control": {
+            "rho": scenario.control.rho, "view_angle_gain": scenario.control.view_angle_gain_per_s,
+            "max_footprint_step_m": scenario.control.max_footprint_step_m,
+            "rate_hz": rate_hz or scenario.control.rate_hz, "response_time_s": scenario.control.response_time_s,
+        },
+        "camera": {
+            "sensor_length_mm": drone.camera.sensor_length_mm, "sensor_width_mm": drone.camera.sensor_width_mm,
+            "pixels_length": drone.camera.pixels_length, "pixels_width": drone.camera.pixels_width,
+            "focal_range_mm": list(lim.focal_mm),
+        },
+        "flight": {"takeoff_altitude_m": drone.initial.z, "stagger_rank": rank},
+        "record": {"path": str(record_path)},
+        "log": {"level": "INFO", "format": "json"},
+        "sim": {"time_scale": time_scale},
+    }
+    if scenario.avoidance is not None:
+        av = scenario.avoidance
+        doc["avoidance"] = {"r": av.r_m, "R": av.R_m, "distance": av.distance}
+    return doc
+
+
+def write_companion_config(path: Path, doc: Mapping[str, Mapping[str, Any]]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(to_toml(doc), encoding="utf-8")
+    return path

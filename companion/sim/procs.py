@@ -1,0 +1,118 @@
+"""Child processes of ``ptzcov sim``: started with exec (never fork after a Zenoh session), waited for by
+their READY line, and stopped by pid (SIGTERM, then SIGKILL after a grace period)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO
+
+
+class ProcessError(RuntimeError):
+    """A child process failed to start or died."""
+
+
+class Child:
+    """One started process: ``argv``, its log file, and its pid."""
+
+    def __init__(self, name: str, argv: Sequence[str], log_path: Path, env: dict[str, str] | None = None,
+                 stdout_pipe: bool = False) -> None:
+        self.name = name
+        self.argv = list(argv)
+        self.log_path = log_path
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        self._log: IO[bytes] = log_path.open("wb")
+        self.proc = subprocess.Popen(
+            self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE if stdout_pipe else self._log,
+            stderr=self._log, env={**os.environ, **(env or {})}, start_new_session=True,
+        )
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def wait_ready(self, prefix: str, timeout_s: float) -> str:
+        """Read stdout lines until one starts with ``prefix`` (then keep stdout drained into the log)."""
+        assert self.proc.stdout is not None
+        sel = selectors.DefaultSelector()
+        sel.register(self.proc.stdout, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout_s
+        buf = b""
+        try:
+            while time.monotonic() < deadline:
+                if not sel.select(timeout=min(0.2, max(0.0, deadline - time.monotonic()))):
+                    if not self.alive():
+                        break
+                    continue
+                chunk = os.read(self.proc.stdout.fileno(), 4096)
+                if not chunk:
+                    break
+                buf += chunk
+                while b"\n" in buf:
+                    line, buf = buf.split(b"\n", 1)
+                    text = line.decode(errors="replace").strip()
+                    if text.startswith(prefix):
+                        return text
+        finally:
+            sel.close()
+        raise ProcessError(f"{self.name} did not print {prefix!r} within {timeout_s:g} s "
+                           f"(exit {self.proc.poll()}; log {self.log_path}): {self.tail()}")
+
+    def tail(self, n: int = 600) -> str:
+        with contextlib.suppress(OSError):
+            self._log.flush()
+            return self.log_path.read_bytes()[-n:].decode(errors="replace")
+        return ""
+
+    def stop(self, grace_s: float = 5.0) -> int | None:
+        """SIGTERM by pid, wait, SIGKILL if needed; returns the exit code."""
+        if self.alive():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.proc.pid, signal.SIGKILL)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    self.proc.wait(timeout=2.0)
+        for f in (self.proc.stdin, self.proc.stdout):
+            if f is not None:
+                with contextlib.suppress(OSError):
+                    f.close()
+        with contextlib.suppress(OSError):
+            self._log.close()
+        return self.proc.poll()
+
+
+def python_argv(*args: str) -> list[str]:
+    """argv running this interpreter (the same venv) with ``args``."""
+    return [sys.executable, *args]
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A free port on 127.0.0.1 (bound and released)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def stop_all(children: Sequence[Child], grace_s: float = 5.0) -> None:
+    """Stop children in reverse start order: SIGTERM all first so they shut down in parallel."""
+    for c in reversed(children):
+        if c.alive():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(c.pid, signal.SIGTERM)
+    for c in reversed(children):
+        c.stop(grace_s)

@@ -1,0 +1,350 @@
+"""The full simulation: vehicle models, a Zenoh router, one companion process per drone, and the operator.
+
+``run_swarm(options, progress)`` starts, in order (each a subprocess by exec, waited for by its READY line):
+
+1. ``python -m sitl_mock`` with one vehicle per drone, spawned under the drone's initial (x, y), on the
+   DESIGN §7 ports (or the ones given), with a control port for ground truth;
+2. ``python -m mesh.router --listen <mesh_listen>`` (its endpoint is printed);
+3. ``ptzcov companion --config <run>/config/drone-<id>.toml`` per drone (configurations written from the
+   scenario: ``companion.sim.configs``);
+
+then, in this process, the operator (``mesh.OperatorClient``): it publishes the scenario's density
+configuration and view angles, and commands ``start`` once every companion is alive. The companions arm,
+take off to their initial altitudes and cover. The monitor samples the vehicles' ground truth until the
+target coverage (once every drone covers) or the time limit. Every child is stopped by pid at the end, also
+on Ctrl-C or failure.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import threading
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from companion.coverage.density_files import load_density_file
+from companion.coverage.scenario import Scenario, resolve_scenario_path
+from companion.sim.configs import DEFAULT_ORIGIN, companion_config, write_companion_config
+from companion.sim.monitor import Monitor
+from companion.sim.procs import Child, ProcessError, python_argv, stop_all
+
+SWARM = "sim"
+
+
+@dataclass
+class SwarmOptions:
+    """How to run the full simulation (ports as DESIGN §7 unless given)."""
+
+    scenario: str
+    run_dir: Path
+    autopilot: str = "px4"
+    duration_s: float = 300.0
+    speed: float = 1.0
+    base_port: int = 14540
+    local_port_base: int = 24540
+    gcs_port: int = 14550
+    control_port: int = 0  # 0: pick a free one
+    mesh_listen: str = "tcp/127.0.0.1:7447"
+    rate_hz: float | None = None
+    stop_at_target: bool = True
+    sitl_params: tuple[str, ...] = ()
+    change_density: Path | None = None
+    change_at_s: float = 0.0
+    sample_period_s: float = 0.2
+    start_timeout_s: float = 60.0
+
+
+@dataclass
+class DroneLive:
+    """What the sim knows of one drone right now (for progress and the summary)."""
+
+    id: int
+    mode: str = "starting"
+    link: dict[str, float] = field(default_factory=dict)
+    in_control: bool = False
+
+
+@dataclass
+class SwarmResult:
+    """The monitor's samples plus per-drone measurements and the run's facts."""
+
+    monitor: Monitor
+    drones: dict[int, DroneLive]
+    run_dir: Path
+    reached_target: bool
+    sim_time_s: float
+    wall_time_s: float
+    mesh_endpoint: str
+    changed_density_at_s: float | None = None
+    errors: list[str] = field(default_factory=list)
+
+
+def _raw_density(scenario_path: Path) -> dict[str, Any]:
+    """The scenario's [density] table as the mesh's JSON-like dict (a density file is inlined)."""
+    data = tomllib.loads(scenario_path.read_text(encoding="utf-8"))
+    table = dict(data["density"])
+    if "file" in table:
+        path = scenario_path.parent / str(table["file"])
+        if path.suffix not in (".json", ".geojson"):
+            raise ValueError(f"{scenario_path}: density.file {path.name}: only JSON maps can go over the mesh")
+        return dict(json.loads(path.read_text(encoding="utf-8")))
+    return table
+
+
+class Swarm:
+    """One run of the full simulation. ``run()`` blocks; ``request_stop()`` may be called from any thread."""
+
+    def __init__(self, options: SwarmOptions, progress: Callable[[float, float, dict[int, DroneLive], Monitor], None]
+                 | None = None) -> None:
+        self.o = options
+        self.progress = progress
+        self.scenario = Scenario.load(options.scenario)
+        self.scenario_path = resolve_scenario_path(options.scenario)
+        self.children: list[Child] = []
+        self.stop_event = threading.Event()
+        self.drones = {d.id: DroneLive(d.id) for d in self.scenario.drones}
+        self._lock = threading.Lock()
+
+    def request_stop(self) -> None:
+        self.stop_event.set()
+
+    # ------------------------------------------------------------------ start-up
+    def _env(self) -> dict[str, str]:
+        from mesh.config import SINGLE_WORKER_RUNTIME
+
+        return {"ZENOH_RUNTIME": SINGLE_WORKER_RUNTIME, "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+    def _start_sitl(self) -> int:
+        import socket
+
+        from companion.sim.procs import free_port
+
+        o, sc = self.o, self.scenario
+        control = o.control_port or free_port(socket.SOCK_DGRAM)
+        origin = sc.origin or DEFAULT_ORIGIN
+        spawn = ";".join(f"{d.initial.x:g},{d.initial.y:g}" for d in sc.drones)
+        argv = python_argv("-m", "sitl_mock", "--instances", str(len(sc.drones)), "--autopilot", o.autopilot,
+                           "--home", ",".join(f"{v:.9g}" for v in origin), "--spawn", spawn,
+                           "--speed", f"{o.speed:g}", "--base-port", str(o.base_port),
+                           "--local-port-base", str(o.local_port_base), "--gcs-port", str(o.gcs_port),
+                           "--control-port", str(control))
+        for p in o.sitl_params:
+            argv += ["--param", p]
+        child = Child("sitl_mock", argv, o.run_dir / "logs" / "sitl.log", self._env(), stdout_pipe=True)
+        self.children.append(child)
+        child.wait_ready("READY", 30.0)
+        return control
+
+    def _start_router(self) -> None:
+        argv = python_argv("-m", "mesh.router", "--listen", self.o.mesh_listen, "--lease-ms", "2000")
+        child = Child("mesh.router", argv, self.o.run_dir / "logs" / "router.log", self._env(), stdout_pipe=True)
+        self.children.append(child)
+        child.wait_ready("READY", 30.0)
+
+    def _start_companions(self, operator_pub: Path) -> None:
+        o, sc = self.o, self.scenario
+        for rank, d in enumerate(sc.drones):
+            doc = companion_config(
+                sc, d, connection=f"udpin://127.0.0.1:{o.base_port + rank}", mesh_endpoint=o.mesh_listen,
+                swarm=SWARM, operator_pub=operator_pub, record_path=o.run_dir / "records" / f"drone-{d.id}.jsonl",
+                time_scale=o.speed, rate_hz=o.rate_hz, rank=rank,
+            )
+            path = write_companion_config(o.run_dir / "config" / f"drone-{d.id}.toml", doc)
+            argv = python_argv("-m", "companion.cli", "companion", "--config", str(path))
+            self.children.append(Child(f"companion-{d.id}", argv, o.run_dir / "logs" / f"drone-{d.id}.log",
+                                       self._env()))
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> SwarmResult:
+        from mesh import MeshConfig, OperatorClient, load_private_key
+        from mesh.signing import generate_keypair
+        from sitl_mock.control import ControlClient
+
+        o, sc = self.o, self.scenario
+        o.run_dir.mkdir(parents=True, exist_ok=True)
+        (o.run_dir / "scenario.toml").write_text(self.scenario_path.read_text(encoding="utf-8"), encoding="utf-8")
+        keys_dir = o.run_dir / "keys"
+        keys_dir.mkdir(exist_ok=True)
+        for f in keys_dir.glob("operator.*"):
+            f.unlink()
+        key_path, pub_path = generate_keypair(keys_dir / "operator")
+        monitor = Monitor(sc)
+        wall0 = time.monotonic()
+        result = SwarmResult(monitor, self.drones, o.run_dir, False, 0.0, 0.0, o.mesh_listen)
+        op: Any = None
+        status_sub: Any = None
+        try:
+            control_port = self._start_sitl()
+            self._start_router()
+            self._start_companions(pub_path)
+            cfg = MeshConfig(swarm=SWARM, mode="client", connect=(o.mesh_listen,), lease_ms=2000,
+                             time_scale=o.speed)
+            op = OperatorClient(cfg, load_private_key(key_path)).open()
+            status_sub = op.session.declare_subscriber(f"ptzcov/{SWARM}/drone/*/status", self._on_status)
+            self._publish_configuration(op)
+            with ControlClient(control_port) as cc:
+                self._wait_alive(op)
+                res = op.command("start", "all", expect=set(self.drones), timeout_s=10.0)
+                if res.missing:
+                    raise ProcessError(f"drones {sorted(res.missing)} did not acknowledge start")
+                refused = {i: a.detail for i, a in res.acks.items() if not a.accepted}
+                if refused:
+                    raise ProcessError(f"start refused: {refused}")
+                self._monitor(cc, op, monitor, result)
+        finally:
+            if status_sub is not None:
+                with contextlib.suppress(Exception):
+                    status_sub.undeclare()
+            if op is not None:
+                op.close()
+            # companions first (they leave their vehicles holding), then the mesh, then the vehicle models
+            stop_all([c for c in self.children if c.name.startswith("companion")])
+            stop_all([c for c in self.children if not c.name.startswith("companion")])
+            result.wall_time_s = time.monotonic() - wall0
+        return result
+
+    def _publish_configuration(self, op: Any) -> None:
+        sc = self.scenario
+        ob = sc.objective
+        region = [(float(x), float(y)) for x, y in list(sc.region.exterior.coords)[:-1]]
+        op.publish_density(
+            region=region, density=_raw_density(self.scenario_path), origin=sc.origin or DEFAULT_ORIGIN,
+            baseline=None if ob.gsd_cm is not None else ob.baseline_m2_per_px, gsd_cm=ob.gsd_cm,
+            aoi_threshold=ob.aoi_threshold, target_coverage=ob.target_coverage,
+        )
+        for d in sc.drones:
+            v = d.view_angle
+            if v is not None:
+                op.set_view_angle(d.id, yaw=v.yaw_rad, pan=v.pan_rad, tilt=v.tilt_rad, gain=v.gain_per_s)
+
+    def _wait_alive(self, op: Any) -> None:
+        want = set(self.drones)
+        deadline = time.monotonic() + self.o.start_timeout_s
+        while time.monotonic() < deadline and not self.stop_event.is_set():
+            for c in self.children:
+                if not c.alive():
+                    raise ProcessError(f"{c.name} exited with {c.proc.poll()} during start-up: {c.tail()}")
+            alive = op.alive_ids(timeout_s=0.3)
+            ready = {i for i, d in self.drones.items() if d.mode == "idle"}
+            if want <= alive and want <= ready:
+                return
+            time.sleep(0.2)
+        raise ProcessError(f"companions not ready within {self.o.start_timeout_s:g} s: "
+                           f"{ {i: d.mode for i, d in self.drones.items()} }")
+
+    def _on_status(self, sample: Any) -> None:
+        from mesh import DroneStatus, decode
+        from mesh.keys import parse_key
+
+        try:
+            pk = parse_key(str(sample.key_expr))
+            m = decode(sample.payload.to_bytes(), expect_kind="status")
+        except Exception:
+            return
+        if pk is None or pk.drone_id not in self.drones or not isinstance(m, DroneStatus):
+            return
+        if m.drone_id != pk.drone_id:
+            return
+        with self._lock:
+            d = self.drones[pk.drone_id]
+            d.mode = str(m.mode)
+            d.link = {str(k): float(v) for k, v in m.link.items()}
+            d.in_control = bool(d.link.get("in_control", 0.0))
+
+    def _monitor(self, cc: Any, op: Any, monitor: Monitor, result: SwarmResult) -> None:
+        o = self.o
+        t0 = float(cc.ping()["t"])
+        next_sample = 0.0
+        target = self.scenario.objective.target_coverage
+        changed = o.change_density is None
+        while not self.stop_event.is_set():
+            for c in self.children:
+                if not c.alive():
+                    raise ProcessError(f"{c.name} died (exit {c.proc.poll()}): {c.tail()}")
+            t = float(cc.ping()["t"]) - t0
+            if t < next_sample:
+                time.sleep(min(0.05, (next_sample - t) / o.speed))
+                continue
+            next_sample = t + o.sample_period_s
+            truths = {d.id: cc.truth(k) for k, d in enumerate(self.scenario.drones)}
+            with self._lock:
+                in_control = {i: d.mode in ("coverage", "paused") for i, d in self.drones.items()}
+                covering = all(d.mode == "coverage" for d in self.drones.values())
+            area = monitor.sample(t, truths, in_control)
+            result.sim_time_s = t
+            if self.progress is not None:
+                self.progress(t, area, self.drones, monitor)
+            if not changed and covering and t >= o.change_at_s:
+                assert o.change_density is not None
+                self._change_density(op, monitor, o.change_density)
+                result.changed_density_at_s = t
+                changed = True
+                continue
+            if (o.stop_at_target and changed and covering and target is not None and area >= target
+                    and (result.changed_density_at_s is None or t > result.changed_density_at_s + 1.0)):
+                result.reached_target = True
+                break
+            if t >= o.duration_s:
+                break
+        monitor.finish()
+        if target is not None and monitor.result.area_coverage and monitor.result.area_coverage[-1] >= target:
+            result.reached_target = result.reached_target or not o.stop_at_target
+        monitor.result.reached_target = result.reached_target
+
+    def _change_density(self, op: Any, monitor: Monitor, path: Path) -> None:
+        """The operator publishes a new map mid-run; the monitor measures the new AOI from now on."""
+        sc = self.scenario
+        origin = sc.origin or DEFAULT_ORIGIN
+        new_map = load_density_file(path, origin)
+        table = json.loads(path.read_text(encoding="utf-8"))
+        ob = sc.objective
+        region = [(float(x), float(y)) for x, y in list(sc.region.exterior.coords)[:-1]]
+        op.publish_density(region=region, density=table, origin=origin,
+                           baseline=None if ob.gsd_cm is not None else ob.baseline_m2_per_px, gsd_cm=ob.gsd_cm,
+                           aoi_threshold=ob.aoi_threshold, target_coverage=ob.target_coverage)
+        self.scenario = sc.with_density(new_map)
+        monitor.set_scenario(self.scenario)
+
+
+def default_run_dir(scenario: str) -> Path:
+    """``./ptzcov-runs/<scenario>-<time>``."""
+    stem = Path(scenario).stem if os.sep in scenario else scenario
+    return Path("ptzcov-runs") / f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def summary(result: SwarmResult) -> dict[str, Any]:
+    """The DESIGN §6 summary of a full run (``mode`` = "full"). ``tick_rate_hz`` is each companion's achieved
+    control rate (simulated Hz, from its status); ``max_setpoint_gap_s`` the larger of the vehicle's own
+    time-since-setpoint while in OFFBOARD/GUIDED (sampled) and the companion's measured stream gap."""
+    from companion.sim.summary import summary as kinematic_summary
+
+    r = result.monitor.result
+    data = kinematic_summary(r)
+    data["mode"] = "full"
+    data["reached_target"] = result.reached_target
+    data["target"] = result.monitor.scenario.objective.target_coverage
+    for d in data["drones"]:
+        live = result.drones[d["id"]]
+        track = result.monitor.tracks[d["id"]]
+        d["tick_rate_hz"] = round(live.link.get("tick_rate_hz", 0.0), 3)
+        gap = max(track.max_gap_s, live.link.get("setpoint_gap_s", 0.0))
+        d["max_setpoint_gap_s"] = round(gap, 4)
+        d["state"] = live.mode
+    data["sim_time_s"] = round(result.sim_time_s, 3)
+    data["wall_time_s"] = round(result.wall_time_s, 3)
+    data["speed"] = round(result.sim_time_s / result.wall_time_s, 3) if result.wall_time_s > 0 else None
+    data["mesh_endpoint"] = result.mesh_endpoint
+    data["run_dir"] = str(result.run_dir)
+    if result.changed_density_at_s is not None:
+        data["density_changed_at_s"] = round(result.changed_density_at_s, 3)
+    for v in data["violations"]:
+        if isinstance(v.get("worst"), float) and not math.isfinite(v["worst"]):
+            v["worst"] = None
+    return data

@@ -1,0 +1,73 @@
+"""Helpers for the end-to-end tests: run ``ptzcov sim`` (the full simulation, real processes) on free
+loopback ports and return its §6 summary. Every process is stopped by pid: the sim stops its own children;
+the test stops the sim (SIGTERM, then SIGKILL) if it overruns."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+#: the whole stack honours --speed; 2 keeps CI time down and real time within the machine's reach
+SPEED = 2.0
+
+
+def free_udp_block(n: int, tries: int = 200) -> int:
+    """The first of n consecutive free UDP ports on 127.0.0.1."""
+    for _ in range(tries):
+        base = random.randint(20000, 60000 - n)
+        socks = []
+        try:
+            for p in range(base, base + n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", p))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no block of free UDP ports")
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def run_sim(scenario: str, run_dir: Path, *extra: str, duration_s: float = 150.0, timeout_s: float = 170.0,
+            speed: float = SPEED, n: int = 4) -> dict[str, Any]:
+    """``ptzcov sim SCENARIO --json`` on free ports; returns the summary (fails the test on a non-zero exit)."""
+    base, local = free_udp_block(n), free_udp_block(n)
+    argv = [sys.executable, "-m", "companion.cli", "sim", scenario, "--json", "--speed", f"{speed:g}",
+            "--base-port", str(base), "--local-port-base", str(local), "--gcs-port", "0",
+            "--mesh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--run-dir", str(run_dir),
+            "--duration", f"{duration_s:g}", *extra]
+    if "ardupilot" not in extra:
+        argv += ["--sitl-param", "MPC_TKO_SPEED=3"]  # PX4's take-off climb rate (ArduPilot: WPNAV_SPEED_UP)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "COLUMNS": "160"})
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)  # the sim stops every child it started
+        try:
+            out, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+        raise AssertionError(f"ptzcov sim overran {timeout_s} s: {err[-2000:]}") from None
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, f"ptzcov sim failed ({proc.returncode}): {err[-3000:]}"
+    return dict(json.loads(out))
