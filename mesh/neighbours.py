@@ -1,0 +1,172 @@
+"""The neighbour table: latest state and footprint of each neighbour, its age, liveliness, relevance.
+
+Two views, both from the same entries:
+
+* **coverage** — neighbours that are *live* (liveliness token present) and *fresh* (last state no
+  older than ``quiet_after_s``) and whose footprint can overlap ours (distance between footprints not
+  more than what the neighbour could have moved since: ``speed_limit × age``, plus a margin). A lost
+  token or a quiet neighbour leaves this set at once.
+* **avoidance** — every neighbour heard within ``forget_after_s``, live or not, with its last
+  position and an uncertainty radius ``speed_limit × age`` that keeps growing while it is silent;
+  returned when that disc comes within the detection radius. On a lossy radio a lost token does not
+  mean the drone has landed, so it stays here until heard again or forgotten.
+
+Ages come from the messages' HLC timestamps (``t``) against the caller's ``now`` from the same
+time base (``mesh.timebase``), scaled by ``time_scale`` for a faster-than-real-time simulation.
+The table is thread-safe and bounded (``max_entries``); all methods are cheap and never block.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from shapely.geometry import Polygon
+
+from mesh.messages import DroneState
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """One neighbour as seen at time ``now``."""
+
+    state: DroneState
+    age_s: float  # since its last state, in (scaled) seconds
+    alive: bool  # liveliness token present
+    fresh: bool  # age_s <= quiet_after_s
+    uncertainty_m: float  # radius it may have moved since: speed_limit_m_s × age_s
+
+    @property
+    def drone_id(self) -> int:
+        return self.state.drone_id
+
+
+@dataclass
+class _Entry:
+    state: DroneState
+    poly: Polygon | None = None  # built on the first coverage query, not in the Zenoh callback
+
+    def polygon(self) -> Polygon:
+        if self.poly is None:
+            self.poly = Polygon(self.state.footprint)
+        return self.poly
+
+
+class NeighbourTable:
+    """Latest state per neighbour (never our own id), bounded, thread-safe."""
+
+    def __init__(
+        self, own_id: int, *, quiet_after_s: float = 1.0, forget_after_s: float = 60.0,
+        max_entries: int = 64, require_liveliness: bool = True, time_scale: float = 1.0,
+    ) -> None:
+        self.own_id = own_id
+        self.quiet_after_s = quiet_after_s
+        self.forget_after_s = forget_after_s
+        self.max_entries = max_entries
+        self.require_liveliness = require_liveliness
+        self.time_scale = time_scale
+        self._lock = threading.Lock()
+        self._entries: dict[int, _Entry] = {}
+        self._alive: set[int] = set()
+
+    # ------------------------------------------------------------------ updates (from callbacks)
+    def update(self, state: DroneState, now: float) -> bool:
+        """Record a validated state. False if the table is full of live neighbours (not recorded)."""
+        did = state.drone_id
+        if did == self.own_id:
+            return True
+        with self._lock:
+            old = self._entries.get(did)
+            if old is not None and old.state.boot_id == state.boot_id and old.state.seq >= state.seq:
+                return True  # reordered duplicate: keep the newer one
+            if old is None and len(self._entries) >= self.max_entries and not self._evict_one(now):
+                return False
+            self._entries[did] = _Entry(state)
+            return True
+
+    def set_alive(self, drone_id: int, alive: bool) -> None:
+        """Liveliness token of `drone_id` appeared (True) or disappeared (False)."""
+        with self._lock:
+            if alive:
+                if len(self._alive) < 4 * self.max_entries:
+                    self._alive.add(drone_id)
+            else:
+                self._alive.discard(drone_id)
+
+    def prune(self, now: float) -> list[int]:
+        """Forget neighbours silent for longer than ``forget_after_s``; returns their ids."""
+        with self._lock:
+            gone = [d for d, e in self._entries.items() if self._age(e, now) > self.forget_after_s]
+            for d in gone:
+                del self._entries[d]
+            return gone
+
+    def _evict_one(self, now: float) -> bool:
+        candidates = [(self._age(e, now), d) for d, e in self._entries.items()
+                      if d not in self._alive or self._age(e, now) > self.quiet_after_s]
+        if not candidates:
+            return False
+        del self._entries[max(candidates)[1]]
+        return True
+
+    # ------------------------------------------------------------------ queries (from the app)
+    def _age(self, e: _Entry, now: float) -> float:
+        return max(0.0, now - e.state.t) * self.time_scale
+
+    def _view(self, e: _Entry, now: float) -> Neighbour:
+        age = self._age(e, now)
+        return Neighbour(
+            state=e.state, age_s=age, alive=(e.state.drone_id in self._alive) or not self.require_liveliness,
+            fresh=age <= self.quiet_after_s, uncertainty_m=e.state.speed_limit_m_s * age,
+        )
+
+    def get(self, drone_id: int, now: float) -> Neighbour | None:
+        with self._lock:
+            e = self._entries.get(drone_id)
+            return None if e is None else self._view(e, now)
+
+    def all(self, now: float) -> list[Neighbour]:
+        """Every entry still held, sorted by drone id."""
+        with self._lock:
+            return [self._view(e, now) for _, e in sorted(self._entries.items())]
+
+    def alive_ids(self) -> set[int]:
+        with self._lock:
+            return set(self._alive)
+
+    def coverage_neighbours(
+        self, own_footprint: Sequence[tuple[float, float]], now: float, margin_m: float = 0.0,
+    ) -> list[Neighbour]:
+        """Live, fresh neighbours whose footprints can overlap `own_footprint`."""
+        own = Polygon(own_footprint)
+        with self._lock:
+            out = []
+            for _, e in sorted(self._entries.items()):
+                n = self._view(e, now)
+                if not (n.alive and n.fresh):
+                    continue
+                if own.distance(e.polygon()) <= margin_m + n.uncertainty_m:
+                    out.append(n)
+            return out
+
+    def avoidance_neighbours(
+        self, own_position: Sequence[float], detection_radius_m: float, now: float,
+        distance: str = "horizontal",
+    ) -> list[Neighbour]:
+        """Every held neighbour whose uncertainty disc (last position, speed_limit × age) comes
+        within `detection_radius_m` of `own_position` (x, y, z); ``distance`` "horizontal" or "3d"."""
+        px, py, pz = own_position[0], own_position[1], own_position[2]
+        with self._lock:
+            out = []
+            for _, e in sorted(self._entries.items()):
+                n = self._view(e, now)
+                if n.age_s > self.forget_after_s:
+                    continue
+                s = e.state
+                d = (math.hypot(s.x - px, s.y - py) if distance == "horizontal"
+                     else math.sqrt((s.x - px) ** 2 + (s.y - py) ** 2 + (s.z - pz) ** 2))
+                if d - n.uncertainty_m <= detection_radius_m:
+                    out.append(n)
+            return out

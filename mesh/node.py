@@ -1,0 +1,398 @@
+"""``DroneMeshNode`` — what a companion process uses to take part in the mesh.
+
+    node = DroneMeshNode(cfg, drone_id=3, origin=(47.397, 8.545, 488.0)).start()
+    node.publish_state(x=.., y=.., z=.., yaw=.., pan=.., tilt=.., focal_mm=.., vx=.., vy=.., vz=..,
+                       speed_limit_m_s=5.0, footprint=[(x, y), ...], camera=CameraSpec(...))
+    now = node.now()                                   # HLC seconds
+    node.neighbours.coverage_neighbours(own_footprint, now)
+    node.neighbours.avoidance_neighbours((x, y, z), detection_radius_m=35.0, now=now)
+    for ev in node.events.drain(): ...                 # ConfigChanged, ViewAngleChanged, CommandReceived, ...
+    node.ack(cmd, accepted=True)
+    node.close()
+
+Subscribes neighbours' states and liveliness tokens, the operator's configuration (density and
+every drone's view angle, all kept and served to late joiners) and commands addressed to this drone
+or to all. Every message is validated; failures are dropped and counted in ``node.drops`` by
+reason. Zenoh callbacks never block: they validate, update the table and hand events to the sink.
+``publish_state``/``publish_status`` are rate-limited to the configured rates (they return None
+when a call comes too soon).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import secrets
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import zenoh
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+
+from mesh import keys
+from mesh.config import MeshConfig, open_session
+from mesh.events import (
+    CommandReceived,
+    ConfigChanged,
+    Event,
+    EventSink,
+    NeighbourAlive,
+    QueueSink,
+    StateReceived,
+    ViewAngleChanged,
+)
+from mesh.messages import (
+    Ack,
+    CameraSpec,
+    Command,
+    DensityConfig,
+    DroneState,
+    DroneStatus,
+    InvalidMessage,
+    ViewAngleConfig,
+    decode,
+    encode,
+)
+from mesh.neighbours import NeighbourTable
+from mesh.signing import load_public_key, verify
+from mesh.store import SignedStore
+from mesh.timebase import hlc_now
+from mesh.validate import DropCounters, SequenceTracker
+
+ORIGIN_TOL_DEG = 1e-7  # ~1 cm
+ORIGIN_TOL_M = 0.01
+
+
+def new_boot_id() -> int:
+    """A random 63-bit boot id: a restarted process is a new sender."""
+    return secrets.randbits(63)
+
+
+def same_origin(a: Sequence[float], b: Sequence[float]) -> bool:
+    return (abs(a[0] - b[0]) <= ORIGIN_TOL_DEG and abs(a[1] - b[1]) <= ORIGIN_TOL_DEG
+            and abs(a[2] - b[2]) <= ORIGIN_TOL_M)
+
+
+class DroneMeshNode:
+    """One drone's mesh endpoint. Not restartable: create a new one (with a new boot id)."""
+
+    def __init__(
+        self, cfg: MeshConfig, drone_id: int, *, origin: Sequence[float],
+        sink: EventSink | None = None, operator_keys: Sequence[Ed25519PublicKey] | None = None,
+        state_events: bool = False, config_refresh_s: float = 30.0,
+    ) -> None:
+        self.cfg = cfg
+        self.drone_id = keys.check_drone_id(drone_id)
+        self.swarm = cfg.swarm
+        self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
+        self.events: Any = sink if sink is not None else QueueSink()
+        if operator_keys is None:
+            operator_keys = [load_public_key(cfg.operator_public_key)] if cfg.operator_public_key else []
+        self.operator_keys = list(operator_keys)
+        self.state_events = state_events
+        self.config_refresh_s = config_refresh_s
+        self.boot_id = new_boot_id()
+        self.drops = DropCounters()
+        self.neighbours = NeighbourTable(
+            drone_id, quiet_after_s=cfg.quiet_after_s, forget_after_s=cfg.forget_after_s,
+            max_entries=cfg.max_neighbours, time_scale=cfg.time_scale,
+        )
+        self.store = SignedStore()
+        self._seqs = SequenceTracker(max_senders=4 * cfg.max_neighbours)
+        self._seq = 0
+        self._seq_lock = threading.Lock()
+        self._min_state_dt = 0.95 / cfg.state_rate_hz
+        self._min_status_dt = 0.95 / cfg.status_rate_hz
+        self._last_state_mono = -math.inf
+        self._last_status_mono = -math.inf
+        self._next_prune_mono = -math.inf
+        self._cmd_lock = threading.Lock()
+        self._last_cmd: tuple[int, int] | None = None
+        self._last_ack: tuple[tuple[int, int], bytes] | None = None
+        self._stop = threading.Event()
+        self._decls: list[Any] = []
+        self._session: zenoh.Session | None = None
+        self._fetcher: threading.Thread | None = None
+        self.last_state: DroneState | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self, fetch_timeout_s: float = 1.0) -> DroneMeshNode:
+        """Open the session, declare everything, and fetch the current configuration in the background."""
+        s = self._session = open_session(self.cfg)
+        try:
+            root = keys.swarm_root(self.swarm)
+            self._pub_state = s.declare_publisher(keys.state_key(self.swarm, self.drone_id),
+                                                  congestion_control=zenoh.CongestionControl.DROP)
+            self._pub_status = s.declare_publisher(keys.status_key(self.swarm, self.drone_id))
+            self._pub_ack = s.declare_publisher(keys.ack_key(self.swarm, self.drone_id),
+                                                congestion_control=zenoh.CongestionControl.BLOCK,
+                                                priority=zenoh.Priority.INTERACTIVE_HIGH)
+            self._decls += [self._pub_state, self._pub_status, self._pub_ack]
+            self._decls.append(s.declare_subscriber(f"{root}/drone/*/state", self._on_state))
+            self._decls.append(s.liveliness().declare_subscriber(f"{root}/drone/*/alive", self._on_alive,
+                                                                  history=True))
+            self._decls.append(s.declare_subscriber(f"{root}/config/**", self._on_config))
+            self._decls.append(s.declare_subscriber(f"{root}/cmd/all", self._on_cmd))
+            self._decls.append(s.declare_subscriber(keys.cmd_key(self.swarm, self.drone_id), self._on_cmd))
+            self._decls.append(s.declare_queryable(f"{root}/config/**", self.store.answer))
+            self._decls.append(s.liveliness().declare_token(keys.alive_key(self.swarm, self.drone_id)))
+        except BaseException:
+            self.close()
+            raise
+        self._fetcher = threading.Thread(target=self._fetch_loop, args=(fetch_timeout_s,),
+                                         name=f"mesh-fetch-{self.drone_id}", daemon=True)
+        self._fetcher.start()
+        return self
+
+    def close(self) -> None:
+        """Undeclare everything (the liveliness token goes first) and close the session."""
+        self._stop.set()
+        for d in reversed(self._decls):
+            with contextlib.suppress(Exception):
+                d.undeclare()
+        self._decls.clear()
+        if self._session is not None:
+            with contextlib.suppress(Exception):
+                self._session.close()
+        if self._fetcher is not None and self._fetcher is not threading.current_thread():
+            self._fetcher.join(timeout=3.0)
+
+    def __enter__(self) -> DroneMeshNode:
+        return self.start() if self._session is None else self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        assert self._session is not None, "node not started"
+        return self._session
+
+    def now(self) -> float:
+        """HLC time now (s since the Unix epoch) — the time base of every message's ``t``."""
+        return hlc_now(self.session)
+
+    def _next_seq(self) -> int:
+        with self._seq_lock:
+            self._seq += 1
+            return self._seq
+
+    # ------------------------------------------------------------------ publishing
+    def publish_state(
+        self, *, x: float, y: float, z: float, yaw: float, pan: float, tilt: float, focal_mm: float,
+        vx: float, vy: float, vz: float, speed_limit_m_s: float,
+        footprint: Sequence[tuple[float, float]], camera: CameraSpec, force: bool = False,
+    ) -> DroneState | None:
+        """Publish own state if the state rate allows (or `force`); returns what was sent or None.
+
+        Raises InvalidMessage if the state would not pass a receiver's validation.
+        """
+        mono = time.monotonic()
+        if not force and mono - self._last_state_mono < self._min_state_dt:
+            return None
+        st = DroneState(
+            drone_id=self.drone_id, boot_id=self.boot_id, seq=self._next_seq(), t=self.now(),
+            x=x, y=y, z=z, yaw=yaw, pan=pan, tilt=tilt, focal_mm=focal_mm, vx=vx, vy=vy, vz=vz,
+            speed_limit_m_s=speed_limit_m_s, footprint=tuple(tuple(p) for p in footprint),  # type: ignore[misc]
+            camera=camera, limits=self.cfg.limits,
+        )
+        self._pub_state.put(encode(st))
+        self._last_state_mono = mono
+        self.last_state = st
+        if mono >= self._next_prune_mono:  # forget long-silent neighbours about once a second
+            self._next_prune_mono = mono + 1.0
+            self.neighbours.prune(st.t)
+        return st
+
+    def publish_status(
+        self, mode: str, *, cost_share: float = 0.0, gradient_norm: float = 0.0,
+        link: dict[str, float] | None = None, force: bool = False,
+    ) -> DroneStatus | None:
+        """Publish diagnostics if the status rate allows (or `force`)."""
+        mono = time.monotonic()
+        if not force and mono - self._last_status_mono < self._min_status_dt:
+            return None
+        d = self.density
+        st = DroneStatus(
+            drone_id=self.drone_id, boot_id=self.boot_id, seq=self._next_seq(), t=self.now(), mode=mode,
+            cost_share=cost_share, gradient_norm=gradient_norm, link=link or {},
+            config_version=d.version if d else None, drops=self.drops.total(), limits=self.cfg.limits,
+        )
+        self._pub_status.put(encode(st))
+        self._last_status_mono = mono
+        return st
+
+    def ack(self, command: Command, accepted: bool, detail: str = "") -> Ack:
+        """Answer an operator command (repeated automatically if the operator resends it)."""
+        a = Ack(drone_id=self.drone_id, boot_id=self.boot_id, seq=self._next_seq(), t=self.now(),
+                command_id=command.command_id, accepted=accepted, detail=detail)
+        data = encode(a)
+        with self._cmd_lock:
+            self._last_ack = (command.version, data)
+        self._pub_ack.put(data)
+        return a
+
+    # ------------------------------------------------------------------ current configuration
+    @property
+    def density(self) -> DensityConfig | None:
+        """The current operator density configuration (None until one arrives)."""
+        m = self.store.get(keys.density_key(self.swarm))
+        return m if isinstance(m, DensityConfig) else None
+
+    @property
+    def view_angle(self) -> ViewAngleConfig | None:
+        """The current view-angle configuration for this drone (None: never set)."""
+        m = self.store.get(keys.view_angle_key(self.swarm, self.drone_id))
+        return m if isinstance(m, ViewAngleConfig) else None
+
+    # ------------------------------------------------------------------ callbacks (never block)
+    def _emit(self, ev: Event) -> None:
+        if not self.events.put(ev):
+            self.drops.count("app_queue_full")
+
+    def _drop(self, reason: str) -> None:
+        self.drops.count(reason)
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        try:
+            pk = keys.parse_key(str(sample.key_expr))
+            if pk is None or pk.kind != "state":
+                return self._drop("bad_key")
+            if pk.swarm != self.swarm:
+                return self._drop("wrong_swarm")
+            if pk.drone_id == self.drone_id:
+                return None  # our own, delivered locally
+            try:
+                st = decode(sample.payload.to_bytes(), self.cfg.limits, expect_kind="state")
+            except InvalidMessage as e:
+                return self._drop(e.reason)
+            assert isinstance(st, DroneState)
+            if st.drone_id != pk.drone_id:
+                return self._drop("key_mismatch")
+            now = self.now()
+            if st.t > now + self.cfg.future_tolerance_s:
+                return self._drop("future_timestamp")
+            why = self._seqs.check(("state", st.drone_id), st.boot_id, st.seq, st.t)
+            if why:
+                return self._drop(why)
+            if not self.neighbours.update(st, now):
+                return self._drop("table_full")
+            if self.state_events:
+                self._emit(StateReceived(st))
+        except Exception:  # never let a hostile message kill the callback thread
+            self._drop("malformed")
+        return None
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        pk = keys.parse_key(str(sample.key_expr))
+        if pk is None or pk.kind != "alive" or pk.swarm != self.swarm or pk.drone_id is None:
+            return self._drop("bad_key")
+        if pk.drone_id == self.drone_id:
+            return None
+        alive = sample.kind == zenoh.SampleKind.PUT
+        self.neighbours.set_alive(pk.drone_id, alive)
+        self._emit(NeighbourAlive(pk.drone_id, alive))
+        return None
+
+    def _on_config(self, sample: zenoh.Sample) -> None:
+        try:
+            self.offer_config(str(sample.key_expr), sample.payload.to_bytes())
+        except Exception:
+            self._drop("malformed")
+
+    def offer_config(self, key: str, data: bytes) -> str | None:
+        """Verify and, if newer, adopt a signed configuration. None if adopted, else the reason."""
+        pk = keys.parse_key(key)
+        if pk is None or pk.kind not in ("density", "view_angle"):
+            self._drop("bad_key")
+            return "bad_key"
+        if pk.swarm != self.swarm:
+            self._drop("wrong_swarm")
+            return "wrong_swarm"
+        try:
+            msg = verify(data, key, pk.kind, self.operator_keys, self.cfg.limits)
+        except InvalidMessage as e:
+            self._drop(e.reason)
+            return e.reason
+        why: str | None = None
+        if msg.t > self.now() + self.cfg.future_tolerance_s:
+            why = "future_timestamp"
+        elif isinstance(msg, DensityConfig) and not same_origin(msg.origin, self.origin):
+            why = "origin_mismatch"
+        elif isinstance(msg, ViewAngleConfig) and msg.drone_id != pk.drone_id:
+            why = "key_mismatch"
+        if why is None:
+            why = self.store.offer(key, msg.version, data, msg)
+            if why is None:
+                if isinstance(msg, DensityConfig):
+                    self._emit(ConfigChanged(msg))
+                elif isinstance(msg, ViewAngleConfig) and msg.drone_id == self.drone_id:
+                    self._emit(ViewAngleChanged(msg))
+                return None
+            if why == "duplicate":
+                return why  # the one we hold, again (e.g. from a late-join query): not an attack
+        self._drop(why)
+        return why
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        try:
+            self._handle_cmd(str(sample.key_expr), sample.payload.to_bytes())
+        except Exception:
+            self._drop("malformed")
+
+    def _handle_cmd(self, key: str, data: bytes) -> None:
+        pk = keys.parse_key(key)
+        if pk is None or pk.kind != "cmd" or pk.swarm != self.swarm:
+            return self._drop("bad_key")
+        try:
+            cmd = verify(data, key, "cmd", self.operator_keys, self.cfg.limits)
+        except InvalidMessage as e:
+            return self._drop(e.reason)
+        assert isinstance(cmd, Command)
+        if cmd.target != (pk.drone_id if pk.drone_id is not None else keys.ALL):
+            return self._drop("key_mismatch")
+        if cmd.target not in (keys.ALL, self.drone_id):
+            return self._drop("not_for_us")
+        now = self.now()
+        if cmd.t > now + self.cfg.future_tolerance_s:
+            return self._drop("future_timestamp")
+        if (now - cmd.t) * self.cfg.time_scale > self.cfg.command_max_age_s:
+            return self._drop("stale_command")
+        with self._cmd_lock:
+            if self._last_cmd is not None and cmd.version <= self._last_cmd:
+                resend = self._last_ack[1] if self._last_ack and self._last_ack[0] == cmd.version else None
+                if resend is None:
+                    return self._drop("stale_version")
+            else:
+                self._last_cmd = cmd.version
+                resend = None
+        if resend is not None:
+            self._pub_ack.put(resend)  # the operator retried: our ack was lost
+            return None
+        self._emit(CommandReceived(cmd))
+        return None
+
+    # ------------------------------------------------------------------ late join / anti-entropy
+    def fetch_config(self, timeout_s: float = 1.0) -> int:
+        """Ask every holder for the current configuration; returns how many replies were adopted."""
+        root = keys.swarm_root(self.swarm)
+        adopted = 0
+        replies = self.session.get(f"{root}/config/**", target=zenoh.QueryTarget.ALL,
+                                   consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout_s)
+        for r in replies:
+            if r.ok is None:
+                continue
+            if self.offer_config(str(r.ok.key_expr), r.ok.payload.to_bytes()) is None:
+                adopted += 1
+        return adopted
+
+    def _fetch_loop(self, timeout_s: float) -> None:
+        delay = 0.0
+        while not self._stop.wait(delay):
+            with contextlib.suppress(Exception):
+                self.fetch_config(timeout_s)
+            if self.config_refresh_s <= 0:
+                return
+            delay = self.config_refresh_s

@@ -1,0 +1,207 @@
+"""Signatures, sequence tracking, the neighbour table, configuration — no network."""
+
+from __future__ import annotations
+
+import msgpack
+import pytest
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+from mesh import keys
+from mesh.config import MeshConfig
+from mesh.messages import Command, InvalidMessage, ViewAngleConfig
+from mesh.neighbours import NeighbourTable
+from mesh.signing import generate_keypair, load_private_key, load_public_key, sign, verify
+from mesh.validate import SequenceTracker
+from tests.mesh.helpers import square, state
+
+SK = Ed25519PrivateKey.generate()
+PK = SK.public_key()
+
+
+def cmd(seq: int = 1) -> Command:
+    return Command(boot_id=100, seq=seq, t=1e9, command_id=seq, action="hold", target="all")
+
+
+def test_signature_accepts_only_the_operators_untampered_message_on_its_key() -> None:
+    key = keys.cmd_key("s", "all")
+    data = sign(cmd(), key, SK)
+    assert verify(data, key, "cmd", [PK]) == cmd()
+    reasons = []
+    forged = sign(cmd(), key, Ed25519PrivateKey.generate())  # a drone's own key
+    env = msgpack.unpackb(data)
+    body = msgpack.unpackb(env["b"])
+    body["act"] = "land"
+    tampered = msgpack.packb({**env, "b": msgpack.packb(body)})
+    unsigned = msgpack.packb(cmd().to_wire())
+    for bad, k in ((forged, key), (tampered, key), (unsigned, key), (data, keys.cmd_key("s", 3)),
+                   (data, keys.cmd_key("other", "all"))):
+        with pytest.raises(InvalidMessage) as ei:
+            verify(bad, k, "cmd", [PK])
+        reasons.append(ei.value.reason)
+    assert reasons == ["bad_signature"] * 5
+    with pytest.raises(InvalidMessage):
+        verify(data, key, "cmd", [])  # no trusted key configured: nothing is accepted
+
+
+def test_view_angle_signed_for_one_drone_cannot_be_moved_to_another() -> None:
+    v = ViewAngleConfig(boot_id=1, seq=1, t=1e9, drone_id=1, yaw=1.0)
+    data = sign(v, keys.view_angle_key("s", 1), SK)
+    with pytest.raises(InvalidMessage, match="bad_signature"):
+        verify(data, keys.view_angle_key("s", 2), "view_angle", [PK])
+
+
+def test_keygen_files_load(tmp_path: object) -> None:
+    k, p = generate_keypair(f"{tmp_path}/op")
+    sk = load_private_key(k)
+    pk = load_public_key(p)
+    data = sign(cmd(), "ptzcov/s/cmd/all", sk)
+    assert verify(data, "ptzcov/s/cmd/all", "cmd", [pk]).seq == 1
+    assert oct(k.stat().st_mode & 0o777) == "0o600"
+
+
+def test_sequence_tracker_restart_and_replay() -> None:
+    tr = SequenceTracker()
+    assert tr.check(1, boot_id=10, seq=1, t=100.0) is None
+    assert tr.check(1, 10, 2, 100.1) is None
+    assert tr.check(1, 10, 2, 100.1) == "replay"
+    assert tr.check(1, 10, 1, 100.2) == "replay"
+    assert tr.check(1, 20, 1, 101.0) is None  # restarted: new boot id accepted at seq 1
+    assert tr.check(1, 10, 3, 101.1) == "old_boot"  # the previous boot cannot come back
+    assert tr.check(1, 30, 1, 50.0) == "old_boot"  # a "new" boot older than what we hold
+    assert tr.check(2, 10, 1, 100.0) is None  # senders are independent
+
+
+def test_keys_round_trip_and_refuse() -> None:
+    assert keys.parse_key(keys.state_key("a-1", 7)) == keys.ParsedKey("a-1", "state", 7)
+    assert keys.parse_key(keys.view_angle_key("a", 3)) == keys.ParsedKey("a", "view_angle", 3)
+    assert keys.parse_key(keys.cmd_key("a", "all")) == keys.ParsedKey("a", "cmd", None)
+    for bad in ("ptzcov/a/drone/0/state", "ptzcov/a/drone/99999/state", "ptzcov/a b/drone/1/state",
+                "ptzcov/a/drone/1/state/x", "other/a/drone/1/state", "ptzcov/a/drone/01/state"):
+        assert keys.parse_key(bad) is None, bad
+    with pytest.raises(ValueError):
+        keys.state_key("bad/swarm", 1)
+
+
+def test_neighbour_table_coverage_avoidance_and_loss() -> None:
+    tb = NeighbourTable(own_id=1, quiet_after_s=1.0, forget_after_s=10.0)
+    own_fp = square(0, 0, 10)
+    t0 = 1000.0
+    tb.update(state(2, t=t0, x=15, footprint=square(15, 0, 10)), t0)  # overlaps
+    tb.update(state(3, t=t0, x=100, footprint=square(100, 0, 10)), t0)  # far
+    tb.update(state(1, t=t0), t0)  # our own id is never a neighbour
+    for d in (2, 3):
+        tb.set_alive(d, True)
+    ids = lambda ns: [n.drone_id for n in ns]  # noqa: E731
+    assert ids(tb.coverage_neighbours(own_fp, t0)) == [2]
+    assert ids(tb.avoidance_neighbours((0, 0, 40), 50.0, t0)) == [2]
+    assert ids(tb.avoidance_neighbours((0, 0, 40), 200.0, t0)) == [2, 3]
+    # Token lost: out of coverage at once, still in avoidance.
+    tb.set_alive(2, False)
+    assert ids(tb.coverage_neighbours(own_fp, t0)) == []
+    assert ids(tb.avoidance_neighbours((0, 0, 40), 50.0, t0)) == [2]
+    tb.set_alive(2, True)
+    # Quiet: out of coverage after quiet_after_s; avoidance radius grows with speed limit x age.
+    later = t0 + 5.0
+    assert tb.coverage_neighbours(own_fp, later) == []
+    n3 = tb.get(3, later)
+    assert n3 is not None and n3.uncertainty_m == pytest.approx(25.0)
+    assert ids(tb.avoidance_neighbours((0, 0, 40), 80.0, later)) == [2, 3]  # 100 - 25 <= 80
+    assert ids(tb.avoidance_neighbours((0, 0, 40), 70.0, later)) == [2]
+    # Heard again: back in coverage.
+    tb.update(state(2, seq=2, t=later, x=15, footprint=square(15, 0, 10)), later)
+    assert ids(tb.coverage_neighbours(own_fp, later)) == [2]
+    # Forgotten after forget_after_s.
+    assert tb.prune(t0 + 11.0) == [3]
+
+
+def test_neighbour_footprint_relevance_grows_with_age() -> None:
+    tb = NeighbourTable(own_id=1, quiet_after_s=2.0)
+    tb.update(state(2, t=0.0 + 1000, footprint=square(25, 0, 10), speed_limit_m_s=5.0), 1000.0)
+    tb.set_alive(2, True)
+    own = square(0, 0, 10)  # 5 m gap between footprints
+    assert tb.coverage_neighbours(own, 1000.0) == []
+    assert [n.drone_id for n in tb.coverage_neighbours(own, 1001.5)] == [2]  # could have moved 7.5 m
+
+
+def test_neighbour_table_is_bounded() -> None:
+    tb = NeighbourTable(own_id=1, max_entries=3, quiet_after_s=1.0)
+    for d in (2, 3, 4):
+        assert tb.update(state(d, t=1000.0), 1000.0)
+        tb.set_alive(d, True)
+    assert not tb.update(state(5, t=1000.0), 1000.0)  # full of live, fresh neighbours
+    tb.set_alive(3, False)
+    assert tb.update(state(5, t=1000.0), 1000.0)  # evicts the lost one
+    assert sorted(n.drone_id for n in tb.all(1000.0)) == [2, 4, 5]
+
+
+def test_mesh_config_from_dict_and_zenoh() -> None:
+    cfg = MeshConfig.from_dict({"swarm": "alpha", "mode": "client", "connect": ["tcp/127.0.0.1:7447"],
+                                "lease_ms": 2000, "tls": {"ca": "ca.pem", "cert": "c.pem", "key": "k.pem"}})
+    s = cfg.zenoh_settings()
+    assert s["scouting/multicast/enabled"] is False
+    assert s["transport/link/tls"]["enable_mtls"] is True
+    assert s["transport/link/tx/lease"] == 2000
+    assert MeshConfig.from_dict(cfg.to_dict()) == cfg
+    cfg.replace(tls=None).to_zenoh_config()
+    with pytest.raises(ValueError, match="unknown"):
+        MeshConfig.from_dict({"swarm": "a", "bogus": 1})
+    with pytest.raises(ValueError):
+        MeshConfig(swarm="a/b")
+
+
+def test_asyncio_sink_hands_events_to_the_loop_thread() -> None:
+    import asyncio
+    import threading
+
+    from mesh.events import AsyncioSink, NeighbourAlive, QueueSink
+
+    async def run() -> list[tuple[NeighbourAlive, bool]]:
+        loop = asyncio.get_running_loop()
+        got: list[tuple[NeighbourAlive, bool]] = []
+        done = asyncio.Event()
+        loop_thread = threading.get_ident()
+
+        def cb(ev: object) -> None:
+            assert isinstance(ev, NeighbourAlive)
+            got.append((ev, threading.get_ident() == loop_thread))
+            done.set()
+
+        sink = AsyncioSink(loop, cb)
+        th = threading.Thread(target=lambda: sink.put(NeighbourAlive(4, True)))  # as a Zenoh thread would
+        th.start()
+        th.join()
+        await asyncio.wait_for(done.wait(), 5)
+        return got
+
+    assert asyncio.run(run()) == [(NeighbourAlive(4, True), True)]
+    q = QueueSink(maxsize=1)
+    assert q.put(NeighbourAlive(1, True)) and not q.put(NeighbourAlive(2, True))  # full: refused, never blocks
+    assert q.drain() == [NeighbourAlive(1, True)]
+
+
+def test_acl_policy_shape() -> None:
+    from mesh.acl import parse_ids, swarm_acl
+
+    assert parse_ids("1-3,7") == [1, 2, 3, 7]
+    acl = swarm_acl([1, 2])
+    assert acl["default_permission"] == "deny"
+    by_id = {r["id"]: r for r in acl["rules"]}
+    assert by_id["drone-2"]["key_exprs"] == ["ptzcov/*/drone/2/**"]
+    assert "put" not in by_id["serve-config"]["messages"]
+    assert {"rules": ["operator"], "subjects": ["operator"]} in acl["policies"]
+
+
+def test_operator_epoch_moves_forward_across_restarts(tmp_path: object) -> None:
+    """A lone operator (peer, no endpoints) restarted with a state file never reuses an epoch."""
+    from mesh.operator import OperatorClient
+
+    cfg = MeshConfig(swarm="ep")
+    state_file = f"{tmp_path}/op-state.json"
+    with OperatorClient(cfg, SK, epoch=5, state_file=state_file) as op:
+        assert op.epoch == 5
+        v = op.set_view_angle(1, yaw=0.5)
+        assert v.version == (5, 1) and op.set_view_angle(1).version == (5, 2)
+    with OperatorClient(cfg, SK, state_file=state_file) as op2:
+        assert op2.epoch >= 6
+    with OperatorClient(cfg, SK, epoch=3, state_file=state_file) as op3:
+        assert op3.epoch > op2.epoch  # a smaller requested epoch is raised above the saved one
