@@ -115,9 +115,8 @@ class WeightedPolygon:
 class PolygonDensity(DensityMap):
     """φ(q) = Σ weights of the polygons containing q (overlapping polygons add)."""
 
-    def __init__(self, polygons: Sequence[WeightedPolygon], source: dict[str, Any] | None = None) -> None:
+    def __init__(self, polygons: Sequence[WeightedPolygon]) -> None:
         self.polygons = tuple(polygons)
-        self._source = source
 
     def value(self, points: FloatArray) -> FloatArray:
         pts = shapely.points(points[..., 0], points[..., 1])
@@ -143,14 +142,17 @@ class PolygonDensity(DensityMap):
         return _piecewise_constant_aoi([(wp.polygon, wp.weight) for wp in self.polygons], region, threshold)
 
     def to_dict(self) -> dict[str, Any]:
-        if self._source is not None:
-            return self._source
-        return {
-            "polygons": [
-                {"weight": wp.weight, "polygon": [list(c) for c in wp.polygon.exterior.coords[:-1]]}
-                for wp in self.polygons
-            ]
-        }
+        # always the swarm-frame form (GeoJSON is converted once, where the origin is known)
+        items: list[dict[str, Any]] = []
+        for wp in self.polygons:
+            item: dict[str, Any] = {
+                "weight": wp.weight,
+                "polygon": [[float(x), float(y)] for x, y in wp.polygon.exterior.coords[:-1]],
+            }
+            if wp.polygon.interiors:
+                item["holes"] = [[[float(x), float(y)] for x, y in r.coords[:-1]] for r in wp.polygon.interiors]
+            items.append(item)
+        return {"polygon": items}
 
 
 class RasterDensity(DensityMap):
@@ -203,7 +205,7 @@ class RasterDensity(DensityMap):
         return shapely.union_all([c for c, v in self._cells if v >= threshold]).intersection(region)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"raster": {"values": self.values.tolist(), "bounds": list(self.bounds)}}
+        return {"raster": {"values": self.values.tolist(), "bounds": [float(b) for b in self.bounds]}}
 
 
 def _constant(weight: float) -> Evaluator:

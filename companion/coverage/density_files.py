@@ -70,16 +70,25 @@ def parse_density_table(
 ) -> DensityMap:
     """A density map from a scenario's ``[density]`` table or a JSON object of the same shape."""
     fields = Fields(table, source, path, DensityError)
-    kinds = [k for k in ("gaussian", "polygon", "file") if fields.has(k)]
+    known = ("gaussian", "polygon", "raster", "file")
+    kinds = [k for k in known if fields.has(k)]
     if len(kinds) != 1:
         for k in fields.table:
-            if k not in ("gaussian", "polygon", "file"):
-                raise fields.fail(k, "is not a known key (use gaussian, polygon or file)")
+            if k not in known:
+                raise fields.fail(k, "is not a known key (use gaussian, polygon, raster or file)")
         raise DensityError(
-            source, path, "must give exactly one of gaussian, polygon or file" +
+            source, path, "must give exactly one of gaussian, polygon, raster or file" +
             (f" (got {', '.join(kinds)})" if kinds else " (the map is empty)")
         )
     kind = kinds[0]
+    if kind == "raster":
+        raster = fields.sub("raster", optional=False)
+        fields.done()
+        assert raster is not None
+        values = raster.raw("values")
+        bounds = raster.raw("bounds")
+        raster.done()
+        return _raster_from_arrays(values, bounds, 1.0, source, raster.key("values"), raster.key("bounds"))
     if kind == "file":
         name = fields.string("file")
         fields.done()
@@ -109,9 +118,18 @@ def parse_density_table(
     for index, item in enumerate(items):
         f = Fields(item, source, f"{fields.key(kind)}[{index}]", DensityError)
         weight = f.number("weight", positive=True)
-        ring = f.raw("polygon")
+        shell = polygon_from_ring(f.raw("polygon"), source, f.key("polygon"))
+        holes_raw = f.raw("holes", [])
         f.done()
-        polygons.append(WeightedPolygon(polygon_from_ring(ring, source, f.key("polygon")), weight))
+        if not isinstance(holes_raw, list):
+            raise f.fail("holes", "must be a list of rings")
+        holes = [
+            polygon_from_ring(h, source, f"{f.key('holes')}[{k}]").exterior.coords for k, h in enumerate(holes_raw)
+        ]
+        polygon = Polygon(shell.exterior.coords, holes) if holes else shell
+        if not polygon.is_valid:
+            raise f.fail("holes", f"do not fit inside the polygon ({explain_validity(polygon)})")
+        polygons.append(WeightedPolygon(polygon, weight))
     return PolygonDensity(polygons)
 
 
@@ -182,7 +200,7 @@ def parse_geojson(data: Any, source: str, origin: Origin | None) -> PolygonDensi
             if not polygon.is_valid:
                 raise DensityError(source, ring_key, f"is not a simple polygon ({explain_validity(polygon)})")
             polygons.append(WeightedPolygon(polygon, weight))
-    return PolygonDensity(polygons, source={"geojson": data})
+    return PolygonDensity(polygons)
 
 
 def _load_raster(path: Path, source: str) -> RasterDensity:
@@ -199,10 +217,7 @@ def _load_raster(path: Path, source: str) -> RasterDensity:
     f.done()
     if not isinstance(bounds_raw, list) or len(bounds_raw) != 4:
         raise DensityError(str(sidecar), "bounds", "must be [x_min, y_min, x_max, y_max]")
-    fail = _failer(str(sidecar), "bounds")
-    bounds = tuple(check_number(b, fail, "") for b in bounds_raw)
-    if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
-        raise DensityError(str(sidecar), "bounds", f"must have x_min < x_max and y_min < y_max, got {bounds_raw}")
+    bounds = bounds_raw
     try:
         if path.suffix.lower() == ".npy":
             values = np.load(path, allow_pickle=False)
@@ -213,19 +228,36 @@ def _load_raster(path: Path, source: str) -> RasterDensity:
             values = image[..., :3].mean(axis=-1) if image.ndim == 3 else image
     except Exception as exc:  # numpy and PIL raise many kinds for a corrupt file
         raise DensityError(source, "", f"cannot be read as a raster: {exc}") from None
-    values = np.asarray(values)
-    if values.ndim != 2 or values.size == 0 or not np.issubdtype(values.dtype, np.number):
-        raise DensityError(source, "", f"must be a non-empty 2-D numeric array, got shape {values.shape}")
-    if values.size > MAX_RASTER_CELLS:
-        raise DensityError(source, "", f"has {values.size} cells; at most {MAX_RASTER_CELLS} (resample it)")
-    values = values.astype(float) * scale
-    if not np.all(np.isfinite(values)):
-        raise DensityError(source, "", "contains NaN or infinite values")
-    if np.any(values < 0):
-        raise DensityError(source, "", "contains negative weights")
-    if not np.any(values > 0):
-        raise DensityError(source, "", "is all zero (the map is empty)")
-    return RasterDensity(values, (bounds[0], bounds[1], bounds[2], bounds[3]))
+    if np.asarray(values).dtype.kind not in "biuf":
+        raise DensityError(source, "", "must be a numeric array")
+    return _raster_from_arrays(values, list(bounds), scale, source, "", "bounds")
+
+
+def _raster_from_arrays(
+    values: Any, bounds: Any, scale: float, source: str, values_key: str, bounds_key: str
+) -> RasterDensity:
+    if not isinstance(bounds, list | tuple) or len(bounds) != 4:
+        raise DensityError(source, bounds_key, "must be [x_min, y_min, x_max, y_max]")
+    fail = _failer(source, bounds_key)
+    b = [check_number(v, fail, "") for v in bounds]
+    if not (b[0] < b[2] and b[1] < b[3]):
+        raise DensityError(source, bounds_key, f"must have x_min < x_max and y_min < y_max, got {list(bounds)}")
+    try:
+        array = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise DensityError(source, values_key, "must be a 2-D array of numbers") from None
+    if array.ndim != 2 or array.size == 0:
+        raise DensityError(source, values_key, f"must be a non-empty 2-D numeric array, got shape {array.shape}")
+    if array.size > MAX_RASTER_CELLS:
+        raise DensityError(source, values_key, f"has {array.size} cells; at most {MAX_RASTER_CELLS} (resample it)")
+    array = array * scale
+    if not np.all(np.isfinite(array)):
+        raise DensityError(source, values_key, "contains NaN or infinite values")
+    if np.any(array < 0):
+        raise DensityError(source, values_key, "contains negative weights")
+    if not np.any(array > 0):
+        raise DensityError(source, values_key, "is all zero (the map is empty)")
+    return RasterDensity(array, (b[0], b[1], b[2], b[3]))
 
 
 def _failer(source: str, key: str) -> Any:

@@ -201,3 +201,26 @@ def test_raster_without_bounds_and_huge_files(tmp_path: Path) -> None:
 
 def test_errors_are_one_type() -> None:
     assert issubclass(DensityError, InputError) and issubclass(ScenarioError, InputError)
+
+
+def test_every_map_round_trips_through_its_dict_form(tmp_path: Path) -> None:
+    """What the operator publishes (``to_dict``) is what a drone parses back: the same φ everywhere."""
+    from companion.coverage import parse_density_table
+
+    lat0, lon0, _ = ORIGIN
+    ring = [[lon0, lat0], [lon0 + 0.001, lat0], [lon0 + 0.001, lat0 + 0.001], [lon0, lat0 + 0.001], [lon0, lat0]]
+    hole = [[lon0 + 0.0004, lat0 + 0.0004], [lon0 + 0.0006, lat0 + 0.0004], [lon0 + 0.0006, lat0 + 0.0006], [lon0 + 0.0004, lat0 + 0.0004]]
+    geo = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"weight": 2.0}, "geometry": {"type": "Polygon", "coordinates": [ring, hole]}}]}
+    np.save(tmp_path / "r.npy", np.arange(12, dtype=float).reshape(3, 4))
+    (tmp_path / "r.json").write_text(json.dumps({"bounds": [-40, -30, 40, 30]}))
+    maps = [
+        Scenario.load("paper-case-2").density,
+        load_density_file(write(tmp_path, json.dumps(geo), "g.geojson"), ORIGIN),
+        load_density_file(tmp_path / "r.npy"),
+    ]
+    probe = np.random.default_rng(3).uniform(-90, 90, size=(500, 2))
+    for density in maps:
+        again = parse_density_table(json.loads(json.dumps(density.to_dict())), "<mesh>", "")
+        np.testing.assert_array_equal(again.value(probe), density.value(probe))
+    assert maps[1].value(np.array([[40.0, 55.0]]))[0] == 0.0  # the hole survives
