@@ -48,7 +48,12 @@ def configuration(neighbours: int) -> tuple[Camera, list[Camera]]:
     for k in range(neighbours):
         angle = 2 * math.pi * k / max(neighbours, 1)
         others.append(
-            Camera(spec, CameraState(5 + 12 * math.cos(angle), 20 + 9 * math.sin(angle), 40 + 3 * k, 0.3 * k, 0.1, 0.05, 7 + k % 3))
+            Camera(
+                spec,
+                CameraState(
+                    5 + 12 * math.cos(angle), 20 + 9 * math.sin(angle), 40 + 3 * k, 0.3 * k, 0.1, 0.05, 7 + k % 3
+                ),
+            )
         )
     return own, others
 
