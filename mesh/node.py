@@ -26,7 +26,7 @@ import secrets
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import zenoh
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
@@ -209,16 +209,20 @@ class DroneMeshNode:
     def publish_status(
         self, mode: str, *, cost_share: float = 0.0, gradient_norm: float = 0.0,
         link: dict[str, float] | None = None, force: bool = False,
+        config_version: tuple[int, int] | Literal["held"] | None = "held",
     ) -> DroneStatus | None:
-        """Publish diagnostics if the status rate allows (or `force`)."""
+        """Publish diagnostics if the status rate allows (or `force`). `config_version`: the density
+        version the application runs ("held": the one this node holds; they differ when the application
+        refused a map the node verified, e.g. a negative scale, and kept its previous one)."""
         mono = time.monotonic()
         if not force and mono - self._last_status_mono < self._min_status_dt:
             return None
         d = self.density
+        version = (d.version if d else None) if config_version == "held" else config_version
         st = DroneStatus(
             drone_id=self.drone_id, boot_id=self.boot_id, seq=self._next_seq(), t=self.now(), mode=mode,
             cost_share=cost_share, gradient_norm=gradient_norm, link=link or {},
-            config_version=d.version if d else None, drops=self.drops.total(), limits=self.cfg.limits,
+            config_version=version, drops=self.drops.total(), limits=self.cfg.limits,
         )
         self._pub_status.put(encode(st))
         self._last_status_mono = mono

@@ -37,6 +37,14 @@ from companion.record.format import RecordWriter
 
 log = logging.getLogger("companion")
 
+#: the autopilot parameters after which it stops flying a dead companion's last setpoint (s)
+SETPOINT_LOSS_PARAMS = ("COM_OF_LOSS_T", "GUID_TIMEOUT")
+#: read-back problems that mean the autopilot's data is not reaching us (an outage of the link)
+OUTAGE = ("autopilot link lost", "telemetry stale", "no position")
+#: a switch to the autopilot's hold mode this soon (simulated s) after an outage is its own offboard-loss
+#: failsafe (our setpoints could not arrive), not a pilot: control is taken back once the link is fresh
+FAILSAFE_GRACE_S = 3.0
+
 
 class CompanionApp:
     """One drone's companion. See the module docstring."""
@@ -65,6 +73,9 @@ class CompanionApp:
         self._cost_share = 0.0
         self._grad_norm = 0.0
         self._aloop: asyncio.AbstractEventLoop | None = None
+        self._last_outage_t: float | None = None  # clock time of the last tick that saw an outage
+        self._failsafe_mode: str | None = None  # the autopilot held us after an outage: take control back
+        self._lossy: list[Any] = []
 
     # ------------------------------------------------------------------ helpers
     def t(self) -> float:
@@ -96,10 +107,14 @@ class CompanionApp:
             connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
             setpoint_rate_hz=v.setpoint_rate_hz * k, signing_key_path=v.signing_key,
             heartbeat_timeout_s=max(1.0, 3.0 / k),
+            poll_interval_s=0.05,  # the tick drains the socket itself; the reader wakes ≤ 20/s in between
         )
         self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
+        setpoint_loss_s: float | None = None
         if v.check_failsafe:
-            self.link.check_failsafe(override=v.failsafe_override)
+            report = self.link.check_failsafe(override=v.failsafe_override)
+            setpoint_loss_s = max((float(f.value) for f in report.findings
+                                   if f.param in SETPOINT_LOSS_PARAMS and f.value is not None), default=None)
         self.gimbal = GimbalManagerClient(self.link, component=v.gimbal_component, rate_hz=10.0 * k)
         drivable = {"x", "y", "z", "yaw"}
         limits = c.limits
@@ -129,6 +144,12 @@ class CompanionApp:
         if self.gimbal is not None:
             self.gimbal.on_control_lost.append(lambda who: self._from_thread(self._event, "gimbal_lost", str(who)))
         self.link.on_control_lost.append(lambda mode: self._from_thread(self._on_takeover, mode))
+        if setpoint_loss_s is not None and setpoint_loss_s > c.gains.response_time_s:
+            # if this process dies, the vehicle flies our last command that long: the avoidance barrier, the
+            # geofence and the altitude margin must allow for it, not only for the vehicle's lag
+            log.info("response time %.1f s: the autopilot's setpoint-loss timeout", setpoint_loss_s,
+                     extra={"event": "response_time"})
+            c = replace(c, gains=replace(c.gains, response_time_s=setpoint_loss_s))
         self.core = ControlCore(c, spec or CameraSpec(), frozenset(drivable), limits)
         log.info("vehicle ready: %s, drivable %s", self.link.autopilot.name, sorted(drivable),
                  extra={"event": "vehicle"})
@@ -141,6 +162,16 @@ class CompanionApp:
         self.node = DroneMeshNode(cfg, self.config.drone_id, origin=self.config.origin,
                                   sink=AsyncioSink(self._aloop, self._on_mesh_event))
         self.node.start()
+        c = self.config
+        if c.mesh_loss_pct > 0 or c.mesh_latency_ms > 0:  # test-only fault injection ([sim], docs/config.md)
+            from companion.node.mesh_faults import LossyPublisher
+
+            latency_s = c.mesh_latency_ms / 1000.0 / c.time_scale
+            self.node._pub_state = LossyPublisher(self.node._pub_state, c.mesh_loss_pct, latency_s)
+            self.node._pub_status = LossyPublisher(self.node._pub_status, c.mesh_loss_pct, latency_s)
+            self._lossy = [self.node._pub_state, self.node._pub_status]
+            log.warning("mesh faults injected: %.0f %% loss, %.0f ms latency", c.mesh_loss_pct, c.mesh_latency_ms,
+                        extra={"event": "mesh_faults"})
 
     def _from_thread(self, fn: Any, *args: Any) -> None:
         if self._aloop is not None:
@@ -196,6 +227,8 @@ class CompanionApp:
             if closer is not None:
                 with contextlib.suppress(Exception):
                     closer.close()
+        for lossy in self._lossy:
+            lossy.close()
         if self.node is not None:
             with contextlib.suppress(Exception):
                 self.node.close()
@@ -225,35 +258,50 @@ class CompanionApp:
             focal = 8.0 if self.core is None else float(min(max(8.0, self.core.limits.focal_mm[0]),
                                                             self.core.limits.focal_mm[1]))
         values = (st.x_m, st.y_m, st.z_m, st.vx_m_s or 0.0, st.vy_m_s or 0.0, st.vz_m_s or 0.0, yaw, pan, tilt, focal)
-        if not all(v is not None and math.isfinite(v) for v in values):
-            return None, "non-finite telemetry"
+        if any(v is None for v in values):
+            return None, "no position"
         rb_ = ReadBack(*[float(v) for v in values])
-        if age > self.config.vehicle.stale_telemetry_s:
-            return rb_, f"telemetry {age:.1f} s old"
+        bad = rb_.implausible()
+        if bad is not None:  # NaN or absurd: never act on it (nor publish it)
+            return None, bad
         if not self.link.health().connected:
             return rb_, "autopilot link lost"
+        if age > self.config.vehicle.stale_telemetry_s:
+            return rb_, "telemetry stale"
         return rb_, None
 
     def _tick(self, now: float, dt: float) -> None:
         core, node, link = self.core, self.node, self.link
         assert core is not None
         link.report_healthy()
+        link.drain()  # the newest telemetry, read here once per tick (the reader thread is the backstop)
         rb, problem = self._readback()
+        if problem in OUTAGE or (problem or "").startswith("implausible"):
+            self._last_outage_t = now
         if rb is None:
             self._hold_in_place(problem or "no read-back")
             return
         state = rb.camera_state()
         fp = core.footprint(state)
-        with contextlib.suppress(Exception):  # an unpublishable state must not stop the loop
-            node.publish_state(x=rb.x_m, y=rb.y_m, z=rb.z_m, yaw=rb.yaw_rad, pan=rb.pan_rad, tilt=rb.tilt_rad,
-                               focal_mm=rb.focal_mm, vx=rb.vx_m_s, vy=rb.vy_m_s, vz=rb.vz_m_s,
-                               speed_limit_m_s=core.limits.max_speed_m_s, footprint=fp,
-                               camera=_mesh_camera(core.camera))
+        if problem is None:  # only fresh positions: a silent drone's neighbours grow its uncertainty instead
+            with contextlib.suppress(Exception):  # an unpublishable state must not stop the loop
+                node.publish_state(x=rb.x_m, y=rb.y_m, z=rb.z_m, yaw=rb.yaw_rad, pan=rb.pan_rad,
+                                   tilt=rb.tilt_rad, focal_mm=rb.focal_mm, vx=rb.vx_m_s, vy=rb.vy_m_s,
+                                   vz=rb.vz_m_s, speed_limit_m_s=core.limits.max_speed_m_s, footprint=fp,
+                                   camera=_mesh_camera(core.camera))
         if self.state is FlightState.STAGGERING:
+            if problem is not None:  # no fresh altitude: stop the vertical move until it is back
+                link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+                return
             self._stagger_tick(rb)
             return
         if self.state is not FlightState.COVERING:
             return
+        if problem is None and self._failsafe_mode is not None and link.health().connected:
+            self._actions.put_nowait(("retake", self._failsafe_mode))  # the link is back: take control again
+            self._failsafe_mode = None
+        if problem is None and not link.in_control:
+            problem = self.paused_reason or "not in control"
         if problem is None and self._mesh_silent:
             problem = "mesh silent"
         if problem is None and not core.ready:
@@ -275,6 +323,9 @@ class CompanionApp:
                 if n.drone_id not in ids:
                     nbrs.append(mesh_to_controller_neighbour(n, False))
         out = core.step(rb, nbrs, dt)
+        if out.newly_stuck:
+            self._event("gimbal_stuck", f"{', '.join(out.newly_stuck)} not following commands: covering with "
+                                        f"{', '.join(sorted(core.free))}")
         cmd = out.command
         k = self.config.time_scale
         vx, vy, vz = cmd.velocity_enu_m_s
@@ -294,7 +345,8 @@ class CompanionApp:
                 own=[rb.x_m, rb.y_m, rb.z_m, rb.yaw_rad, rb.pan_rad, rb.tilt_rad, rb.focal_mm],
                 vel=[rb.vx_m_s, rb.vy_m_s, rb.vz_m_s], cmd=list(cmd.rates()),
                 targets=[out.pan_target_rad, out.tilt_target_rad, out.focal_target_mm],
-                neighbours=[list(p) for p in out.neighbours_used], cost_share=self._cost_share,
+                neighbours=[list(p) for p in out.neighbours_used], coverage=list(out.coverage_ids),
+                cost_share=self._cost_share,
                 grad_norm=self._grad_norm, limits=sorted(d.active_limits),
                 setpoint_gap_s=link.streamer.max_gap_s * k,
             )
@@ -364,6 +416,13 @@ class CompanionApp:
             self._actions.put_nowait((cmd.action, None))
 
     def _on_takeover(self, mode: str) -> None:
+        recent_outage = self._last_outage_t is not None and self.clock.now() - self._last_outage_t <= FAILSAFE_GRACE_S
+        hold_mode = getattr(self.link.autopilot, "hold_mode", None)
+        if self.state is FlightState.COVERING and recent_outage and mode == hold_mode:
+            self._failsafe_mode = mode
+            self._event("paused", f"autopilot failsafe: {mode} after the link outage (control back once fresh)")
+            self.paused_reason = "autopilot failsafe"
+            return
         if self.state in (FlightState.COVERING, FlightState.STAGGERING, FlightState.TAKING_OFF):
             self._stagger = None
             self._set_state(FlightState.TAKEN_OVER, f"vehicle switched to {mode}")
@@ -403,8 +462,21 @@ class CompanionApp:
                 self.core.reset_targets(rb)
             self.paused_reason = "starting"
             self._set_state(FlightState.COVERING)
+        elif action == "retake":  # after the autopilot's own hold on an outage (FAILSAFE_GRACE_S)
+            if self.state is not FlightState.COVERING:
+                return
+            if link.state().mode != arg:  # someone changed the mode meanwhile: that is a takeover
+                self._set_state(FlightState.TAKEN_OVER, f"vehicle switched to {link.state().mode}")
+                return
+            await asyncio.to_thread(link.take_control, True)
+            rb, _ = self._readback()
+            if rb is not None and self.core is not None:
+                self.core.reset_targets(rb)
+            self._event("control", f"back in control after the autopilot's {arg}")
+            self.paused_reason = "taking control back"
         elif action == "hold":
             self._stagger = None
+            self._failsafe_mode = None
             if link.in_control:
                 await asyncio.to_thread(link.hold)
             self._set_state(FlightState.HOLDING)
@@ -412,7 +484,16 @@ class CompanionApp:
             f = self.config.flight
             rank = f.stagger_rank if f.stagger_rank is not None else self.config.drone_id - 1
             target = stagger_altitude_m(f.stagger_base_m, f.stagger_step_m, rank)
-            target = min(max(target, self.config.limits.altitude_m[0]), self.config.limits.altitude_m[1])
+            if action == "rtl":  # the autopilot climbs to its RTL altitude if lower: stagger above it
+                name, to_m = getattr(link.autopilot, "rtl_altitude_param", ("", 1.0))
+                rtl_alt = (await asyncio.to_thread(link.read_params, [name])).get(name) if name else None
+                if rtl_alt is not None:
+                    target = max(target, rtl_alt * to_m + f.stagger_step_m * rank)
+            lo, hi = self.config.limits.altitude_m
+            if not lo <= target <= hi:
+                log.warning("stagger altitude %.1f m outside the altitude band: clamped", target)
+            target = min(max(target, lo), hi)
+            self._failsafe_mode = None
             if not link.state().in_air:
                 self._set_state(FlightState.READY, "on the ground")
                 return
@@ -484,13 +565,18 @@ class CompanionApp:
         h = link.health()
         k = self.config.time_scale
         stats = self.loop_runner.stats
+        running = self.core.operator_map if self.core is not None else None
         self.node.publish_status(
             status_mode(self.state, self.paused_reason is not None), cost_share=self._cost_share,
-            gradient_norm=self._grad_norm,
+            gradient_norm=self._grad_norm, config_version=None if running is None else running.version,
             link={"mavlink_age_s": (h.heartbeat_age_s or 0.0) * k, "connected": float(h.connected),
                   "setpoint_gap_s": link.streamer.max_gap_s * k, "tick_rate_hz": stats.rate_hz(),
-                  "overruns": float(stats.overruns), "in_control": float(link.in_control)},
+                  "overruns": float(stats.overruns), "in_control": float(link.in_control),
+                  "gimbal_stuck": float(bool(self.core is not None and self.core.stuck))},
         )
+        if self.record is not None:  # per-reason drop counts and loop health, for tests and the soak bench
+            self.record.write("stats", t=self.t(), drops=self.node.drops.snapshot(), ticks=stats.ticks,
+                              overruns=stats.overruns, setpoint_gap_s=link.streamer.max_gap_s * k)
 
     @property
     def in_control_state(self) -> bool:

@@ -82,6 +82,8 @@ class CompanionConfig:
     log_level: str = "INFO"
     log_format: str = "json"
     time_scale: float = 1.0
+    mesh_loss_pct: float = 0.0  # [sim] test-only: drop this share of our outgoing mesh states/status
+    mesh_latency_ms: float = 0.0  # [sim] test-only: deliver them this much later (simulated ms)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -236,10 +238,12 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         log_format = lf.string("format", "json", choices=("json", "text"))
         lf.done()
 
-    time_scale = 1.0
+    time_scale, mesh_loss, mesh_latency = 1.0, 0.0, 0.0
     sf = top.sub("sim")
     if sf is not None:
         time_scale = sf.number("time_scale", 1.0, minimum=0.1, maximum=20.0)
+        mesh_loss = sf.number("mesh_loss_pct", 0.0, minimum=0.0, maximum=100.0)
+        mesh_latency = sf.number("mesh_latency_ms", 0.0, minimum=0.0, maximum=5000.0)
         sf.done()
     top.done()
     if time_scale != 1.0:
@@ -248,7 +252,8 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         source=source, drone_id=drone_id, origin=origin, vehicle=vehicle, mesh=mesh, geofence=geofence,
         limits=limits, avoidance=avoidance, gains=gains, free=frozenset(free_raw), camera=camera,
         focal_range_mm=focal_range, flight=flight, keep_footprints_inside=keep_inside, record_path=record_path,
-        log_level=log_level, log_format=log_format, time_scale=time_scale,
+        log_level=log_level, log_format=log_format, time_scale=time_scale, mesh_loss_pct=mesh_loss,
+        mesh_latency_ms=mesh_latency,
     )
 
 
@@ -281,6 +286,13 @@ def _mesh(top: Fields, origin: tuple[float, float, float]) -> dict[str, Any]:
         raise ConfigError(top.source, f"mesh.{key}" if key else "mesh", text) from None
     if not table.get("operator_public_key"):
         raise mf.fail("operator_public_key", "is required: without it no operator configuration is accepted")
+    try:  # load it now: a key that cannot be read must stop us before any traffic, not when the mesh opens
+        from mesh.signing import load_public_key
+
+        load_public_key(str(table["operator_public_key"]))
+    except (OSError, ValueError, TypeError) as exc:
+        raise mf.fail("operator_public_key", f"is not a readable Ed25519 public key (PEM path or 64 hex): "
+                      f"{exc}") from None
     mf.done()
     if not math.isfinite(origin[0]):  # pragma: no cover - checked above
         raise mf.fail("origin", "must be finite")

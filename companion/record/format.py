@@ -16,6 +16,9 @@ counter], ``region`` [[x, y], ...] (as published), ``density`` (the density-file
 simulated s), ``dt`` (s).
 
 ``event``: ``t``, ``event`` (name), ``detail`` (str): state changes, refused maps, take-overs.
+
+``stats`` (once a simulated second, with the status): ``t``, ``drops`` {reason: count} (mesh messages
+dropped so far, docs/mesh.md), ``ticks`` and ``overruns`` of the control loop so far, ``setpoint_gap_s``.
 """
 
 from __future__ import annotations

@@ -5,7 +5,9 @@ paper's state (position, heading = ψ, pan/tilt from the true gimbal attitude, f
 the area coverage of the AOI with the engine; the density-weighted coverage is sampled once a (simulated)
 second. Invariants are checked on every sample: separation below r (when avoidance is on), leaving the
 geofence, leaving the altitude band while in control, and setpoint gaps over 0.5 s while the vehicle is in
-OFFBOARD/GUIDED (from the vehicle's own time since the last setpoint).
+OFFBOARD/GUIDED (from the vehicle's own time since the last setpoint), and, while the companion commands
+the vehicle in OFFBOARD/GUIDED, horizontal speed, climb rate and yaw rate above the drone's limits (with
+``RATE_TOLERANCE``: the vehicle's own tracking overshoot is not the companion's violation).
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ from gimbal.mapping import paper_angles
 
 #: a setpoint gap over this is a safety violation (DESIGN §2)
 GAP_VIOLATION_S = 0.5
+#: a measured speed or rate is a violation above limit × (1 + relative) + absolute (m/s or rad/s)
+RATE_TOLERANCE = (0.1, 0.5)
+YAW_RATE_TOLERANCE_RAD_S = 0.1
 
 
 def truth_state(truth: Mapping[str, Any]) -> CameraState:
@@ -128,7 +133,25 @@ class Monitor:
                 track.max_gap_s = max(track.max_gap_s, gap)
                 if gap > GAP_VIOLATION_S:
                     self._violate("setpoint_gap_over_0.5s", (i,), t, gap, False)
+            if in_control.get(i, False) and tr.get("behaviour") == "offboard":
+                self._check_rates(t, i, d.limits, tr, self.tracks[i].last)
             self.tracks[i].last = dict(tr)
+
+    def _check_rates(self, t: float, i: int, limits: Any, tr: Mapping[str, Any], prev: Mapping[str, Any]) -> None:
+        rel, absolute = RATE_TOLERANCE
+        speed = math.hypot(float(tr.get("vx", 0.0)), float(tr.get("vy", 0.0)))
+        if speed > limits.max_speed_m_s * (1 + rel) + absolute:
+            self._violate("speed_over_limit", (i,), t, speed, False)
+        climb = abs(float(tr.get("vz", 0.0)))
+        if climb > limits.max_climb_m_s * (1 + rel) + absolute:
+            self._violate("climb_rate_over_limit", (i,), t, climb, False)
+        if prev.get("behaviour") == "offboard" and "t" in prev and "t" in tr:
+            dt = float(tr["t"]) - float(prev["t"])
+            if dt > 1e-3:
+                dyaw = math.remainder(float(tr["yaw_rad"]) - float(prev["yaw_rad"]), math.tau)
+                rate = abs(dyaw) / dt
+                if rate > limits.max_yaw_rate_rad_s * (1 + rel) + YAW_RATE_TOLERANCE_RAD_S:
+                    self._violate("yaw_rate_over_limit", (i,), t, rate, False)
 
     def finish(self) -> None:
         """Force a final weighted-coverage row at the last sample (the summary's final coverage)."""

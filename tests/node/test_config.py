@@ -72,7 +72,10 @@ def test_file_errors(tmp_path: Path) -> None:
 
 
 def test_sim_writes_loadable_configs(tmp_path: Path) -> None:
+    from mesh.signing import generate_keypair
+
     sc = Scenario.load("paper-case-4")
+    generate_keypair(tmp_path / "op")  # the companion reads the operator key while checking its file
     for rank, d in enumerate(sc.drones):
         doc = companion_config(sc, d, connection=f"udpin://127.0.0.1:{15000 + rank}", mesh_endpoint="tcp/127.0.0.1:1",
                                swarm="sim", operator_pub=tmp_path / "op.pub", record_path=tmp_path / "r.jsonl",
