@@ -2,7 +2,7 @@
 
     python bench/gradient/run.py [--repeats 200] [--markdown]
 
-Prints, for 0, 2, 4 and 8 overlapping neighbours (and each quadrature setting), the median and p90 time
+Prints, for 0, 1, 2, 4, 6 and 8 overlapping neighbours (and each quadrature setting), the median and p90 time
 of ``CoverageProblem.drone_terms`` over many runs, the number of cells, and the gradient's largest error
 against central finite differences of J relative to the largest component of each variable.
 """
@@ -33,9 +33,11 @@ DENSITY = GaussianMixture(
     (GaussianTerm(1.0, (0.0, 20.0), (20.0, 40.0)), GaussianTerm(1.0, (50.0, 50.0), (50.0, 20.0)))
 )
 STEPS = np.array([1e-2, 1e-2, 1e-2, 1e-4, 1e-4, 1e-4, 1e-3])
+NEIGHBOURS = (0, 1, 2, 4, 6, 8)
 SETTINGS = {
     "default (order 6/8)": QuadratureSettings(),
     "coarse (order 4/6)": QuadratureSettings(4, 6, 1.0, 1.0),
+    "control (order 4/4, the companion's)": QuadratureSettings(4, 4, 1.0, 1.0),
     "fine (order 8/10)": QuadratureSettings(8, 10, 0.25, 0.25),
 }
 
@@ -90,7 +92,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for label, settings in SETTINGS.items():
         problem = CoverageProblem(box(-200, -200, 200, 200), DENSITY, 1000.0, settings)
-        for n in (0, 2, 4, 8):
+        for n in NEIGHBOURS:
             own, others = configuration(n)
             terms = problem.drone_terms(own, others)
             times = []

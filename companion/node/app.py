@@ -360,7 +360,9 @@ class CompanionApp:
             self.paused_reason = why
 
     def _stagger_tick(self, rb: ReadBack) -> None:
-        assert self._stagger is not None
+        if self._stagger is None:  # reached: the handover to the autopilot is queued or running; stay put
+            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+            return
         target_m, then = self._stagger
         err = target_m - rb.z_m
         lim = self.config.limits.max_climb_m_s

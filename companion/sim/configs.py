@@ -44,6 +44,13 @@ def to_toml(doc: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join(out)
 
 
+#: above this many drones the states go out at LARGE_SWARM_STATE_RATE_HZ instead of the mesh's 10 Hz: every
+#: companion receives (N − 1) × rate states, ~0.1 ms of CPU each (docs/benchmarks.md), and the controller
+#: tolerates 5 Hz neighbour updates (docs/mesh.md)
+LARGE_SWARM = 16
+LARGE_SWARM_STATE_RATE_HZ = 5.0
+
+
 def companion_config(
     scenario: Scenario, drone: DroneSpec, *, connection: str, mesh_endpoint: str, swarm: str,
     operator_pub: Path, record_path: Path, time_scale: float, rate_hz: float | None, rank: int,
@@ -58,7 +65,8 @@ def companion_config(
         "origin": {"lat_deg": origin[0], "lon_deg": origin[1], "alt_m": origin[2]},
         "vehicle": {"connection": connection, "target_system": None, "connect_timeout_s": 30.0},
         "mesh": {"swarm": swarm, "mode": "client", "connect": [mesh_endpoint], "lease_ms": 2000,
-                 "operator_public_key": str(operator_pub)},
+                 "operator_public_key": str(operator_pub),
+                 "state_rate_hz": LARGE_SWARM_STATE_RATE_HZ if len(scenario.drones) > LARGE_SWARM else None},
         "geofence": {"polygon": [[round(x, 3), round(y, 3)] for x, y in list(fence.exterior.coords)[:-1]]},
         "limits": {
             "max_speed_m_s": lim.max_speed_m_s, "max_climb_m_s": lim.max_climb_m_s,

@@ -94,6 +94,9 @@ class LinkConfig:
     signing_key_path: str | None = None
     signing_link_id: int = 1
     poll_interval_s: float = 0.01  # batch reads: one wake-up per interval, not per datagram
+    #: telemetry no one here reads, dropped by message id before decoding (UDP links; subscribing to or
+    #: requesting one of them keeps it)
+    drop_messages: tuple[str, ...] = ("LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED")
     command_tries: int = 4
     command_retry_s: float = 0.5
 
@@ -135,6 +138,9 @@ class VehicleLink:
         self._timestamps: TimestampStore | None = None
         self._last_ts_save_s = 0.0
         self._refused: VehicleLinkError | None = None
+        self._recv_lock = threading.Lock()  # the reader thread and drain() take turns on the socket
+        self._drop_ids: set[int] = set()
+        self.dropped = 0  # frames dropped unparsed (drop_messages)
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
@@ -155,6 +161,7 @@ class VehicleLink:
             raise VehicleLinkError(f"cannot open {self.spec}: {exc}") from exc
         if self.config.signing_key_path:
             self._setup_signing(self.config.signing_key_path)
+        self._install_filter(mavutil)
         self._stop.clear()
         self._start_thread(self._reader, "mavlink-reader")
         deadline = time.monotonic() + timeout_s
@@ -249,6 +256,7 @@ class VehicleLink:
         """Call ``callback(msg)`` on the reader thread for each message of these types (None: all) from the
         target system. Keep it short. Returns an unsubscribe function."""
         entry = (None if types is None else frozenset(types), callback)
+        self._keep(entry[0])
         with self._sub_lock:
             self._subscribers.append(entry)
 
@@ -364,6 +372,7 @@ class VehicleLink:
         """MAV_CMD_REQUEST_MESSAGE and wait for the message from that component."""
         comp = self.config.autopilot_component if target_component is None else target_component
         target = self._target()
+        self._keep((name,))
         waiter = self.waiters.register(
             lambda m: m.get_type() == name and m.get_srcSystem() == target and m.get_srcComponent() == comp
         )
@@ -547,6 +556,66 @@ class VehicleLink:
                     MAV_STATE_ACTIVE,
                 )
 
+    def _install_filter(self, mavutil: Any) -> None:
+        """Drop unwanted frames by message id before pymavlink parses them (UDP: one frame per datagram).
+
+        A peek costs ~1 µs; decoding a frame ~20 µs (``../shared/notes/scale.md``). Only a datagram that is
+        exactly one MAVLink 1/2 frame of a dropped id is discarded; anything else goes to the parser.
+        """
+        conn = self._conn
+        if not isinstance(conn, mavutil.mavudp):
+            return
+        for name in self.config.drop_messages:
+            mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None)
+            if mid is not None:
+                self._drop_ids.add(int(mid))
+        raw_recv = conn.recv
+        drop = self._drop_ids
+
+        def recv(n: int | None = None) -> Any:
+            for _ in range(1000):  # bounded: at most this many dropped datagrams per call
+                data = raw_recv(n)
+                if not drop or not data or _frame_id(data) not in drop:
+                    return data
+                self.dropped += 1
+            return ""
+
+        conn.recv = recv
+
+    def _keep(self, names: frozenset[str] | tuple[str, ...] | None) -> None:
+        """Stop dropping these message types (None: all)."""
+        if names is None:
+            self._drop_ids.clear()
+            return
+        for name in names:
+            mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None) if self._mavlink is not None else None
+            if mid is not None:
+                self._drop_ids.discard(int(mid))
+
+    def drain(self) -> int:
+        """Read and handle every frame queued now; returns how many were handled. Call it once per control
+        tick, right before ``state()``: the tick sees the newest telemetry without the reader thread
+        waking for every datagram."""
+        if self._conn is None:
+            return 0
+        with self._recv_lock:
+            return self._drain_locked()
+
+    def _drain_locked(self) -> int:
+        conn = self._conn
+        handled = 0
+        for _ in range(1000):  # drain what is there, bounded
+            try:
+                msg = conn.recv_msg()
+            except Exception as exc:  # a broken frame or a closed socket must not kill the reader
+                log.debug("recv failed: %s", exc)
+                break
+            if msg is None:
+                break
+            self._handle(msg)
+            handled += 1
+        return handled
+
     def _reader(self) -> None:
         conn = self._conn
         fd = getattr(getattr(conn, "port", None), "fileno", None)
@@ -557,17 +626,10 @@ class VehicleLink:
                 except (OSError, ValueError):
                     if self._stop.is_set():
                         return
-            for _ in range(1000):  # drain what is there, bounded
-                try:
-                    msg = conn.recv_msg()
-                except Exception as exc:  # a broken frame or a closed socket must not kill the reader
-                    if self._stop.is_set():
-                        return
-                    log.debug("recv failed: %s", exc)
-                    break
-                if msg is None:
-                    break
-                self._handle(msg)
+            if self._stop.is_set():
+                return
+            with self._recv_lock:
+                self._drain_locked()
             self._check_connection()
             self._stop.wait(self.config.poll_interval_s)
 
@@ -651,3 +713,15 @@ class VehicleLink:
                 cb(st.mode)
             except Exception:
                 log.exception("on_control_lost callback failed")
+
+
+def _frame_id(data: bytes) -> int | None:
+    """The message id of a datagram that is exactly one MAVLink 2 (0xFD) or 1 (0xFE) frame, else None."""
+    n = len(data)
+    if n >= 12 and data[0] == 0xFD:
+        signed = 13 if data[2] & 0x01 else 0
+        if n == 12 + data[1] + signed:
+            return data[7] | (data[8] << 8) | (data[9] << 16)
+    elif n >= 8 and data[0] == 0xFE and n == 8 + data[1]:
+        return data[5]
+    return None
