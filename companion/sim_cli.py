@@ -48,11 +48,18 @@ from companion.coverage.errors import InputError
               help="A density JSON file the operator publishes mid-run (coverage then measured on its AOI).")
 @click.option("--change-at", "change_at_s", type=click.FloatRange(min=0.0), default=30.0, show_default=True,
               help="Simulated time of --change-density (once every drone covers).")
+@click.option("--mavlink-loss", "mavlink_loss_pct", type=click.FloatRange(0.0, 100.0), default=0.0,
+              help="Fault: every vehicle's MAVLink links drop this percentage of datagrams, each way.")
+@click.option("--mesh-loss", "mesh_loss_pct", type=click.FloatRange(0.0, 100.0), default=0.0,
+              help="Fault (test-only): every companion drops this percentage of its outgoing mesh states/status.")
+@click.option("--mesh-latency-ms", type=click.FloatRange(0.0, 5000.0), default=0.0,
+              help="Fault (test-only): ... and delivers the others this late (simulated ms).")
 def sim_command(
     scenario: str, kinematic: bool, as_json: bool, plot_dir: Path | None, duration_s: float,
     rate_hz: float | None, no_stop: bool, autopilot: str, speed: float, mesh_listen: str, base_port: int,
     local_port_base: int, gcs_port: int, control_port: int, sitl_params: tuple[str, ...], run_dir: Path | None,
-    change_density: Path | None, change_at_s: float,
+    change_density: Path | None, change_at_s: float, mavlink_loss_pct: float, mesh_loss_pct: float,
+    mesh_latency_ms: float,
 ) -> None:
     """Simulate SCENARIO (a file or a shipped name such as paper-case-2) until its target coverage or the
     time limit, and report coverage over time, separations and final states."""
@@ -66,7 +73,8 @@ def sim_command(
         duration_s=duration_s, speed=speed, base_port=base_port, local_port_base=local_port_base,
         gcs_port=gcs_port, control_port=control_port, mesh_listen=mesh_listen, rate_hz=rate_hz,
         stop_at_target=not no_stop, sitl_params=sitl_params, change_density=change_density,
-        change_at_s=change_at_s,
+        change_at_s=change_at_s, mavlink_loss_pct=mavlink_loss_pct, mesh_loss_pct=mesh_loss_pct,
+        mesh_latency_ms=mesh_latency_ms,
     )
     _full(options, as_json, plot_dir)
 

@@ -26,11 +26,20 @@ from companion.coverage.density_files import parse_density_table
 from companion.coverage.errors import InputError
 from companion.coverage.view_angle import AngleReference
 from companion.node.config import CompanionConfig
+from mesh.messages import DEFAULT_LIMITS
 
 #: the controller's quadrature (as the kinematic simulation's): J to ~1e-7 relative
 CONTROL_QUADRATURE = QuadratureSettings(triangle_order=4, segment_order=4, density_fraction=1.0, height_fraction=1.0)
 #: pan/tilt/focal targets may lead the read-back by at most this many seconds of the rate limit
 TARGET_LEAD_S = 0.5
+#: a gimbal axis is stuck when its read-back stays this far from the commanded target (rad) ...
+STUCK_DISAGREEMENT_RAD = math.radians(1.0)
+#: ... moving less than this (rad) ...
+STUCK_MOTION_RAD = math.radians(0.2)
+#: ... for this long (simulated s)
+STUCK_AFTER_S = 2.0
+#: the companion refuses read-backs beyond the mesh's own validation bounds (a receiver would drop them)
+PLAUSIBLE = DEFAULT_LIMITS
 EMPTY = Polygon()
 
 
@@ -91,6 +100,47 @@ class ReadBack:
     def camera_state(self) -> CameraState:
         return CameraState(self.x_m, self.y_m, self.z_m, self.yaw_rad, self.pan_rad, self.tilt_rad, self.focal_mm)
 
+    def implausible(self) -> str | None:
+        """Why these values cannot be a real multirotor's (non-finite or absurd), or None. Bounds: the mesh's
+        validation limits (``mesh.messages.Limits``), so nothing the companion acts on would be dropped
+        by its neighbours."""
+        lim = PLAUSIBLE
+        checks = (
+            ("x", self.x_m, -lim.max_coord_m, lim.max_coord_m), ("y", self.y_m, -lim.max_coord_m, lim.max_coord_m),
+            ("z", self.z_m, *lim.z_range_m),
+            ("vx", self.vx_m_s, -lim.max_speed_m_s, lim.max_speed_m_s),
+            ("vy", self.vy_m_s, -lim.max_speed_m_s, lim.max_speed_m_s),
+            ("vz", self.vz_m_s, -lim.max_speed_m_s, lim.max_speed_m_s),
+            ("yaw", self.yaw_rad, -lim.max_angle_rad, lim.max_angle_rad),
+            ("pan", self.pan_rad, -math.pi, math.pi), ("tilt", self.tilt_rad, -math.pi, math.pi),
+            ("focal", self.focal_mm, *lim.focal_range_mm),
+        )
+        for name, v, lo, hi in checks:
+            if not (math.isfinite(v) and lo <= v <= hi):  # NaN fails both
+                return f"implausible telemetry: {name} = {v!r}"
+        return None
+
+
+@dataclass
+class AxisWatch:
+    """Notices an actuator that does not follow its commands: the read-back stays more than
+    ``STUCK_DISAGREEMENT_RAD`` from the target commanded last tick and moves less than
+    ``STUCK_MOTION_RAD`` for ``STUCK_AFTER_S``."""
+
+    elapsed_s: float | None = None
+    reference: float = 0.0
+
+    def update(self, commanded: float, readback: float, dt_s: float) -> bool:
+        """One tick; True once the axis counts as stuck."""
+        if abs(commanded - readback) <= STUCK_DISAGREEMENT_RAD:
+            self.elapsed_s = None
+            return False
+        if self.elapsed_s is None or abs(readback - self.reference) > STUCK_MOTION_RAD:
+            self.elapsed_s, self.reference = 0.0, readback
+            return False
+        self.elapsed_s += dt_s
+        return self.elapsed_s >= STUCK_AFTER_S
+
 
 @dataclass(frozen=True)
 class TickOutput:
@@ -101,6 +151,8 @@ class TickOutput:
     tilt_target_rad: float
     focal_target_mm: float
     neighbours_used: tuple[tuple[int, float], ...]  # (id, age s)
+    coverage_ids: tuple[int, ...] = ()  # neighbours whose footprints counted for coverage
+    newly_stuck: tuple[str, ...] = ()  # gimbal axes found stuck this tick (now dropped from the free set)
 
 
 def mesh_to_controller_neighbour(n: Any, use_footprint: bool) -> Neighbour:
@@ -127,8 +179,10 @@ class ControlCore:
     operator_map: OperatorMap | None = None
     view_angles: dict[str, AngleReference] = field(default_factory=dict)
     view_angle_gain_per_s: float | None = None
+    stuck: frozenset[str] = frozenset()  # gimbal axes that stopped following commands
     _controller: ControllerConfig | None = None
     _targets: tuple[float, float, float] | None = None
+    _watches: dict[str, AxisWatch] = field(default_factory=lambda: {"pan": AxisWatch(), "tilt": AxisWatch()})
 
     @property
     def free(self) -> frozenset[str]:
@@ -199,11 +253,18 @@ class ControlCore:
         ctrl = self._controller
         if ctrl is None:
             raise RuntimeError("no operator map in force")
-        state = rb.camera_state()
-        cmd = controller_step(state, neighbours, ctrl, dt_s)
         if self._targets is None:
             self.reset_targets(rb)
         assert self._targets is not None
+        newly = self._check_stuck(rb, dt_s)
+        if newly:  # keep covering with what still moves
+            self.stuck |= newly
+            self.drivable -= newly
+            self._rebuild()
+            ctrl = self._controller
+            assert ctrl is not None
+        state = rb.camera_state()
+        cmd = controller_step(state, neighbours, ctrl, dt_s)
         lim = self.limits
         pan_t, tilt_t, f_t = self._targets
         lead_angle = lim.max_gimbal_rate_rad_s * TARGET_LEAD_S
@@ -213,11 +274,21 @@ class ControlCore:
         lo, hi = self.config.focal_range_mm
         f_t = _lead(f_t + cmd.focal_rate_mm_s * dt_s, rb.focal_mm, lead_f,
                     (max(lo, lim.focal_mm[0]), min(hi, lim.focal_mm[1])))
+        pan_t = rb.pan_rad if "pan" in self.stuck else pan_t  # stop asking a stuck axis to move
+        tilt_t = rb.tilt_rad if "tilt" in self.stuck else tilt_t
         self._targets = (pan_t, tilt_t, f_t)
         used = tuple(sorted({(n.id, round(n.age_s, 3)) for n in neighbours
                              if n.id in cmd.diagnostics.coverage_neighbours
                              or n.id in cmd.diagnostics.avoidance_neighbours}))
-        return TickOutput(cmd, pan_t, tilt_t, f_t, used)
+        return TickOutput(cmd, pan_t, tilt_t, f_t, used, tuple(sorted(cmd.diagnostics.coverage_neighbours)),
+                          tuple(sorted(newly)))
+
+    def _check_stuck(self, rb: ReadBack, dt_s: float) -> frozenset[str]:
+        """Gimbal axes we drive whose read-back stopped following last tick's target."""
+        assert self._targets is not None
+        commanded = {"pan": (self._targets[0], rb.pan_rad), "tilt": (self._targets[1], rb.tilt_rad)}
+        return frozenset(axis for axis, (target, now) in commanded.items()
+                         if axis in self.free and self._watches[axis].update(target, now, dt_s))
 
 
 def _lead(target: float, readback: float, lead: float, band: tuple[float, float]) -> float:

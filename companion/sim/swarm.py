@@ -59,6 +59,9 @@ class SwarmOptions:
     change_at_s: float = 0.0
     sample_period_s: float = 0.2
     start_timeout_s: float = 60.0
+    mavlink_loss_pct: float = 0.0  # every vehicle's MAVLink links drop this share of datagrams, each way
+    mesh_loss_pct: float = 0.0  # every companion drops this share of its outgoing states and status (test-only)
+    mesh_latency_ms: float = 0.0  # ... and delivers the rest this late (simulated ms)
 
 
 @dataclass
@@ -111,6 +114,9 @@ class Swarm:
         self.stop_event = threading.Event()
         self.drones = {d.id: DroneLive(d.id) for d in self.scenario.drones}
         self._lock = threading.Lock()
+        self.op: Any = None  # the operator client, once started
+        self.control_port = 0  # the vehicle model's control interface, once started
+        self._status_sub: Any = None
 
     def request_stop(self) -> None:
         self.stop_event.set()
@@ -137,6 +143,8 @@ class Swarm:
                            "--control-port", str(control))
         for p in o.sitl_params:
             argv += ["--param", p]
+        if o.mavlink_loss_pct > 0:
+            argv += ["--loss", f"{o.mavlink_loss_pct:g}"]
         child = Child("sitl_mock", argv, o.run_dir / "logs" / "sitl.log", self._env(), stdout_pipe=True)
         self.children.append(child)
         child.wait_ready("READY", 30.0)
@@ -156,18 +164,22 @@ class Swarm:
                 swarm=SWARM, operator_pub=operator_pub, record_path=o.run_dir / "records" / f"drone-{d.id}.jsonl",
                 time_scale=o.speed, rate_hz=o.rate_hz, rank=rank,
             )
+            if o.mesh_loss_pct > 0 or o.mesh_latency_ms > 0:
+                doc["sim"].update(mesh_loss_pct=o.mesh_loss_pct, mesh_latency_ms=o.mesh_latency_ms)
             path = write_companion_config(o.run_dir / "config" / f"drone-{d.id}.toml", doc)
             argv = python_argv("-m", "companion.cli", "companion", "--config", str(path))
             self.children.append(Child(f"companion-{d.id}", argv, o.run_dir / "logs" / f"drone-{d.id}.log",
                                        self._env()))
 
     # ------------------------------------------------------------------ run
-    def run(self) -> SwarmResult:
+    def start(self) -> None:
+        """Start every process, publish the scenario's configuration and command ``start`` (acknowledged by
+        every drone). Afterwards ``op`` is the operator client and ``control_port`` the vehicle model's
+        control interface. Call ``close()`` in any case (``run()`` does both around the monitor)."""
         from mesh import MeshConfig, OperatorClient, load_private_key
         from mesh.signing import generate_keypair
-        from sitl_mock.control import ControlClient
 
-        o, sc = self.o, self.scenario
+        o = self.o
         o.run_dir.mkdir(parents=True, exist_ok=True)
         (o.run_dir / "scenario.toml").write_text(self.scenario_path.read_text(encoding="utf-8"), encoding="utf-8")
         keys_dir = o.run_dir / "keys"
@@ -175,38 +187,46 @@ class Swarm:
         for f in keys_dir.glob("operator.*"):
             f.unlink()
         key_path, pub_path = generate_keypair(keys_dir / "operator")
-        monitor = Monitor(sc)
+        self.control_port = self._start_sitl()
+        self._start_router()
+        self._start_companions(pub_path)
+        cfg = MeshConfig(swarm=SWARM, mode="client", connect=(o.mesh_listen,), lease_ms=2000, time_scale=o.speed)
+        op = self.op = OperatorClient(cfg, load_private_key(key_path)).open()
+        self._status_sub = op.session.declare_subscriber(f"ptzcov/{SWARM}/drone/*/status", self._on_status)
+        self._publish_configuration(op)
+        self._wait_alive(op)
+        res = op.command("start", "all", expect=set(self.drones), timeout_s=10.0)
+        if res.missing:
+            raise ProcessError(f"drones {sorted(res.missing)} did not acknowledge start")
+        refused = {i: a.detail for i, a in res.acks.items() if not a.accepted}
+        if refused:
+            raise ProcessError(f"start refused: {refused}")
+
+    def close(self) -> None:
+        """Close the operator and stop every child by pid: companions first (they leave their vehicles
+        holding), then the mesh, then the vehicle models."""
+        if self._status_sub is not None:
+            with contextlib.suppress(Exception):
+                self._status_sub.undeclare()
+            self._status_sub = None
+        if self.op is not None:
+            self.op.close()
+            self.op = None
+        stop_all([c for c in self.children if c.name.startswith("companion")])
+        stop_all([c for c in self.children if not c.name.startswith("companion")])
+
+    def run(self) -> SwarmResult:
+        from sitl_mock.control import ControlClient
+
+        monitor = Monitor(self.scenario)
         wall0 = time.monotonic()
-        result = SwarmResult(monitor, self.drones, o.run_dir, False, 0.0, 0.0, o.mesh_listen)
-        op: Any = None
-        status_sub: Any = None
+        result = SwarmResult(monitor, self.drones, self.o.run_dir, False, 0.0, 0.0, self.o.mesh_listen)
         try:
-            control_port = self._start_sitl()
-            self._start_router()
-            self._start_companions(pub_path)
-            cfg = MeshConfig(swarm=SWARM, mode="client", connect=(o.mesh_listen,), lease_ms=2000,
-                             time_scale=o.speed)
-            op = OperatorClient(cfg, load_private_key(key_path)).open()
-            status_sub = op.session.declare_subscriber(f"ptzcov/{SWARM}/drone/*/status", self._on_status)
-            self._publish_configuration(op)
-            with ControlClient(control_port) as cc:
-                self._wait_alive(op)
-                res = op.command("start", "all", expect=set(self.drones), timeout_s=10.0)
-                if res.missing:
-                    raise ProcessError(f"drones {sorted(res.missing)} did not acknowledge start")
-                refused = {i: a.detail for i, a in res.acks.items() if not a.accepted}
-                if refused:
-                    raise ProcessError(f"start refused: {refused}")
-                self._monitor(cc, op, monitor, result)
+            self.start()
+            with ControlClient(self.control_port) as cc:
+                self._monitor(cc, self.op, monitor, result)
         finally:
-            if status_sub is not None:
-                with contextlib.suppress(Exception):
-                    status_sub.undeclare()
-            if op is not None:
-                op.close()
-            # companions first (they leave their vehicles holding), then the mesh, then the vehicle models
-            stop_all([c for c in self.children if c.name.startswith("companion")])
-            stop_all([c for c in self.children if not c.name.startswith("companion")])
+            self.close()
             result.wall_time_s = time.monotonic() - wall0
         return result
 

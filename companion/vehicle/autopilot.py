@@ -130,6 +130,8 @@ class Autopilot(ABC):
         link.command(MAV_CMD_COMPONENT_ARM_DISARM, (0,))
 
     hold_mode: str = "?"
+    #: (parameter, scale to m) of the lowest altitude RTL returns at
+    rtl_altitude_param: tuple[str, float] = ("", 1.0)
 
     @abstractmethod
     def takeoff(self, link: ControlLink, altitude_m: float, timeout_s: float = 60.0) -> None:
@@ -149,6 +151,8 @@ class Px4Autopilot(Autopilot):
     control_mode = "OFFBOARD"
     hold_mode = "AUTO_LOITER"
     failsafe_params = PX4_PARAMS
+    #: RTL returns at least this high (m): above it, at the current altitude
+    rtl_altitude_param = ("RTL_RETURN_ALT", 1.0)
     #: Setpoints are streamed this long before requesting OFFBOARD (PX4 wants > 1 s).
     pre_stream_s = 1.2
 
@@ -235,6 +239,8 @@ class ArduPilotAutopilot(Autopilot):
     control_mode = "GUIDED"
     hold_mode = "LOITER"
     failsafe_params = ARDUPILOT_PARAMS
+    #: RTL returns at least this high (cm): above it, at the current altitude
+    rtl_altitude_param = ("RTL_ALT", 0.01)
 
     MODES: ClassVar[dict[int, str]] = {
         0: "STABILIZE",

@@ -134,13 +134,15 @@ def check_px4(params: Mapping[str, float | None]) -> FailsafeReport:
             )
         )
     else:
-        level: Level = "ok" if act in (3, 4, 5) else "warn"
+        # motors off when the companion dies (6, 7) is refused; 5 (Hold) is what we ask for
+        level: Level = "ok" if act in (3, 4, 5) else "refuse" if act in (6, 7) else "warn"
+        advice = "" if act in (3, 4, 5) else " (set COM_OBL_RC_ACT = 5: Hold)"
         out.append(
             Finding(
                 level,
                 "COM_OBL_RC_ACT",
                 float(act),
-                f"on offboard loss the vehicle will {PX4_OBL_ACTIONS[act]}",
+                f"on offboard loss the vehicle will {PX4_OBL_ACTIONS[act]}{advice}",
             )
         )
     gf = _int(params.get("GF_ACTION"))

@@ -428,7 +428,8 @@ class VehicleLink:
     def check_failsafe(self, override: bool = False) -> FailsafeReport:
         """Read the failsafe parameters and judge them; raises ``FailsafeConfigError`` unless overridden."""
         ap = self._ap()
-        report = ap.check_failsafe(self.read_params(ap.failsafe_params))
+        # many tries: on a lossy link an unanswered read would refuse the flight (10 × 0.5 s at most)
+        report = ap.check_failsafe(self.read_params(ap.failsafe_params, tries=10))
         log.info("%s", report.summary())
         report.enforce(override)
         return report
