@@ -284,6 +284,7 @@ class Swarm:
         next_sample = 0.0
         target = self.scenario.objective.target_coverage
         changed = o.change_density is None
+        all_started = False
         while not self.stop_event.is_set():
             for c in self.children:
                 if not c.alive():
@@ -297,6 +298,9 @@ class Swarm:
             with self._lock:
                 in_control = {i: d.mode in ("coverage", "paused") for i, d in self.drones.items()}
                 covering = all(d.mode == "coverage" for d in self.drones.values())
+            # once every drone has covered, a brief pause of one (stale inputs on a lossy link) does not
+            # make a reached target unreached
+            all_started = all_started or covering
             area = monitor.sample(t, truths, in_control)
             result.sim_time_s = t
             if self.progress is not None:
@@ -307,7 +311,7 @@ class Swarm:
                 result.changed_density_at_s = t
                 changed = True
                 continue
-            if (o.stop_at_target and changed and covering and target is not None and area >= target
+            if (o.stop_at_target and changed and all_started and target is not None and area >= target
                     and (result.changed_density_at_s is None or t > result.changed_density_at_s + 1.0)):
                 result.reached_target = True
                 break
