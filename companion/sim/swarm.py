@@ -284,7 +284,7 @@ class Swarm:
         next_sample = 0.0
         target = self.scenario.objective.target_coverage
         changed = o.change_density is None
-        all_started = False
+        covered_once: set[int] = set()
         while not self.stop_event.is_set():
             for c in self.children:
                 if not c.alive():
@@ -300,7 +300,8 @@ class Swarm:
                 covering = all(d.mode == "coverage" for d in self.drones.values())
             # once every drone has covered, a brief pause of one (stale inputs on a lossy link) does not
             # make a reached target unreached
-            all_started = all_started or covering
+            covered_once.update(i for i, d in self.drones.items() if d.mode == "coverage")
+            all_started = len(covered_once) == len(self.drones)
             area = monitor.sample(t, truths, in_control)
             result.sim_time_s = t
             if self.progress is not None:
