@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from tests.scale.bench_ports import free_tcp_port, free_udp_block
+from tests.e2e.conftest import free_tcp_port, free_udp_block
 
 # Deselected by default (pyproject addopts): at 32 drones on 2 cores a companion still misses the 0.5 s
 # setpoint-gap bound about one run in three (issue 9 is open). Run it with `pytest -m scale`.
