@@ -7,6 +7,7 @@ Use (with an open ``companion.vehicle.VehicleLink``)::
     g.drivable_variables                 # e.g. {"yaw", "pan", "tilt", "focal"}; no roll axis -> no "tilt"
     g.take_control()                     # MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: us as primary; raises GimbalError
     g.set_target(pan_rad, tilt_rad)      # clamped to the limits; streamed at rate_hz by our own thread
+                                         # (rate_hz=None: no thread; call send_once() per control tick)
     g.readback()                         # GimbalReadback from GIMBAL_DEVICE_ATTITUDE_STATUS in paper angles
     g.release()                          # give primary control back (also on close())
 
@@ -90,11 +91,13 @@ class GimbalReadback:
 class GimbalManagerClient:
     """One gimbal behind a MAVLink gimbal manager. See the module docstring."""
 
-    def __init__(self, link: Any, component: int = 1, gimbal_device_id: int = 0, rate_hz: float = 10.0) -> None:
+    def __init__(
+        self, link: Any, component: int = 1, gimbal_device_id: int = 0, rate_hz: float | None = 10.0
+    ) -> None:
         self.link = link
         self.component = component
         self.gimbal_device_id = gimbal_device_id
-        self.period_s = 1.0 / rate_hz
+        self.period_s = None if rate_hz is None else 1.0 / rate_hz
         self.limits: GimbalLimits | None = None
         self.lost_to: tuple[int, int] | None = None
         self.on_control_lost: list[Callable[[tuple[int, int]], None]] = []
@@ -237,7 +240,7 @@ class GimbalManagerClient:
 
     # ---- internals -------------------------------------------------------------------------------
     def _start(self) -> None:
-        if self._thread is not None and self._thread.is_alive():
+        if self.period_s is None or (self._thread is not None and self._thread.is_alive()):
             return
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="gimbal-setpoints", daemon=True)
@@ -250,6 +253,7 @@ class GimbalManagerClient:
         self._thread = None
 
     def _run(self) -> None:
+        assert self.period_s is not None
         while not self._stop.wait(self.period_s):
             try:
                 self.send_once()

@@ -15,6 +15,7 @@ ptzcov/<swarm>/cmd/<id>  |  cmd/all      Command, operator-signed
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -93,7 +94,22 @@ _CMD_RE = re.compile(r"^ptzcov/([A-Za-z0-9_-]{1,32})/cmd/(all|[1-9][0-9]{0,4})$"
 
 
 def parse_key(key: str) -> ParsedKey | None:
-    """Parse a concrete key of the key space; None if it is not one of ours."""
+    """Parse a concrete key of the key space; None if it is not one of ours. The last few thousand
+    answers are remembered: a swarm's keys repeat (every neighbour state arrives on one of N keys)."""
+    return _parse_key_cached(key) if len(key) <= MAX_CACHED_KEY else _parse_key(key)
+
+
+#: keys longer than this are parsed every time (ours are far shorter; a hostile sender cannot fill the
+#: cache with long strings)
+MAX_CACHED_KEY = 96
+
+
+@functools.lru_cache(maxsize=4096)
+def _parse_key_cached(key: str) -> ParsedKey | None:
+    return _parse_key(key)
+
+
+def _parse_key(key: str) -> ParsedKey | None:
     m = _DRONE_RE.match(key)
     if m:
         did = int(m.group(2))

@@ -130,19 +130,22 @@ def _polygon(name: str, pts: Any, lim: Limits, max_extent: float) -> tuple[tuple
     if not isinstance(pts, list | tuple):
         raise InvalidMessage("malformed", f"{name} is not a list")
     out: list[tuple[float, float]] = []
+    c = lim.max_coord_m
     for p in pts:
         if not isinstance(p, list | tuple) or len(p) != 2:
             raise InvalidMessage("malformed", f"{name} vertex is not [x, y]")
-        out.append(
-            (_rng(f"{name}.x", p[0], -lim.max_coord_m, lim.max_coord_m),
-             _rng(f"{name}.y", p[1], -lim.max_coord_m, lim.max_coord_m))
-        )
+        x, y = p
+        if not (type(x) is float and type(y) is float and -c <= x <= c and -c <= y <= c):  # hot path first
+            x, y = _rng(f"{name}.x", x, -c, c), _rng(f"{name}.y", y, -c, c)
+        out.append((x, y))
     if len(out) >= 2 and out[0] == out[-1]:
         out.pop()  # accept an explicitly closed ring
     if not 3 <= len(out) <= lim.max_vertices:
         raise InvalidMessage("bad_polygon", f"{name} has {len(out)} vertices (3..{lim.max_vertices})")
-    if len(out) <= FAST_POLYGON_MAX:
-        ok = simple_polygon(out)  # ~4x cheaper than shapely for the usual 4-6-vertex footprint
+    if strictly_convex(out):  # the usual footprint: O(n), and convex implies simple
+        ok = True
+    elif len(out) <= FAST_POLYGON_MAX:
+        ok = simple_polygon(out)  # ~4x cheaper than shapely for a 4-6-vertex ring
     else:
         poly = Polygon(out)
         ok = poly.is_valid and poly.area > 0.0
@@ -153,6 +156,26 @@ def _polygon(name: str, pts: Any, lim: Limits, max_extent: float) -> tuple[tuple
     if math.hypot(x1 - x0, y1 - y0) > max_extent:
         raise InvalidMessage("bad_polygon", f"{name} extent over {max_extent} m")
     return tuple(out)
+
+
+def strictly_convex(pts: Sequence[tuple[float, float]]) -> bool:
+    """True if the ring `pts` (not closed) turns the same way, never straight, at every vertex, and winds
+    once (turning angles summing to ±2π, which rules out star shapes): then it is simple with positive
+    area. False says nothing (a non-convex ring may still be simple). O(n)."""
+    n = len(pts)
+    total = 0.0
+    sign = 0.0
+    for i in range(n):
+        ax, ay = pts[i - 1]
+        bx, by = pts[i]
+        cx, cy = pts[(i + 1) % n]
+        ux, uy, vx, vy = bx - ax, by - ay, cx - bx, cy - by
+        cross = ux * vy - uy * vx
+        if cross == 0.0 or cross * sign < 0.0:
+            return False
+        sign = cross
+        total += math.atan2(cross, ux * vx + uy * vy)
+    return abs(abs(total) - 2.0 * math.pi) < 1e-6
 
 
 FAST_POLYGON_MAX = 6

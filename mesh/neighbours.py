@@ -46,12 +46,30 @@ class Neighbour:
 @dataclass
 class _Entry:
     state: DroneState
-    poly: Polygon | None = None  # built on the first coverage query, not in the Zenoh callback
+    poly: Polygon | None = None  # built on the first coverage query that needs it, not on receipt
+    box: tuple[float, float, float, float] | None = None  # footprint bounds (x0, y0, x1, y1)
 
     def polygon(self) -> Polygon:
         if self.poly is None:
             self.poly = Polygon(self.state.footprint)
         return self.poly
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        if self.box is None:
+            self.box = _bounds(self.state.footprint)
+        return self.box
+
+
+def _bounds(pts: Sequence[tuple[float, float]]) -> tuple[float, float, float, float]:
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    return min(xs), min(ys), max(xs), max(ys)
+
+
+def _box_gap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+    """Distance between two axis-aligned boxes: never more than between the shapes inside them."""
+    dx = max(a[0] - b[2], b[0] - a[2], 0.0)
+    dy = max(a[1] - b[3], b[1] - a[3], 0.0)
+    return math.hypot(dx, dy)
 
 
 class NeighbourTable:
@@ -140,14 +158,20 @@ class NeighbourTable:
         self, own_footprint: Sequence[tuple[float, float]], now: float, margin_m: float = 0.0,
     ) -> list[Neighbour]:
         """Live, fresh neighbours whose footprints can overlap `own_footprint`."""
-        own = Polygon(own_footprint)
+        own_box = _bounds(own_footprint)
+        own: Polygon | None = None  # built only if some neighbour passes the cheap bounding-box test
         with self._lock:
             out = []
             for _, e in sorted(self._entries.items()):
                 n = self._view(e, now)
                 if not (n.alive and n.fresh):
                     continue
-                if own.distance(e.polygon()) <= margin_m + n.uncertainty_m:
+                reach = margin_m + n.uncertainty_m
+                if _box_gap(own_box, e.bounds()) > reach:
+                    continue  # the boxes are already too far apart: so are the footprints
+                if own is None:
+                    own = Polygon(own_footprint)
+                if own.distance(e.polygon()) <= reach:
                     out.append(n)
             return out
 

@@ -81,7 +81,7 @@ class DroneMeshNode:
     def __init__(
         self, cfg: MeshConfig, drone_id: int, *, origin: Sequence[float],
         sink: EventSink | None = None, operator_keys: Sequence[Ed25519PublicKey] | None = None,
-        state_events: bool = False, config_refresh_s: float = 30.0,
+        state_events: bool = False, config_refresh_s: float = 30.0, poll_states: bool = False,
     ) -> None:
         self.cfg = cfg
         self.drone_id = keys.check_drone_id(drone_id)
@@ -92,6 +92,7 @@ class DroneMeshNode:
             operator_keys = [load_public_key(cfg.operator_public_key)] if cfg.operator_public_key else []
         self.operator_keys = list(operator_keys)
         self.state_events = state_events
+        self.poll_states = poll_states
         self.config_refresh_s = config_refresh_s
         self.boot_id = new_boot_id()
         self.drops = DropCounters()
@@ -116,6 +117,7 @@ class DroneMeshNode:
         self._session: zenoh.Session | None = None
         self._fetcher: threading.Thread | None = None
         self.last_state: DroneState | None = None
+        self._state_sub: Any = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, fetch_timeout_s: float = 1.0) -> DroneMeshNode:
@@ -130,7 +132,12 @@ class DroneMeshNode:
                                                 congestion_control=zenoh.CongestionControl.BLOCK,
                                                 priority=zenoh.Priority.INTERACTIVE_HIGH)
             self._decls += [self._pub_state, self._pub_status, self._pub_ack]
-            self._decls.append(s.declare_subscriber(f"{root}/drone/*/state", self._on_state))
+            if self.poll_states:  # kept in Zenoh until drain_states(): no Python thread wakes per state
+                self._state_sub = s.declare_subscriber(f"{root}/drone/*/state",
+                                                       zenoh.handlers.RingChannel(self.state_buffer))
+                self._decls.append(self._state_sub)
+            else:
+                self._decls.append(s.declare_subscriber(f"{root}/drone/*/state", self._on_state))
             self._decls.append(s.liveliness().declare_subscriber(f"{root}/drone/*/alive", self._on_alive,
                                                                   history=True))
             self._decls.append(s.declare_subscriber(f"{root}/config/**", self._on_config))
@@ -173,6 +180,31 @@ class DroneMeshNode:
     def now(self) -> float:
         """HLC time now (s since the Unix epoch) — the time base of every message's ``t``."""
         return hlc_now(self.session)
+
+    @property
+    def state_buffer(self) -> int:
+        """States held between two ``drain_states`` calls with ``poll_states`` (the oldest go first)."""
+        return 8 * self.cfg.max_neighbours
+
+    def drain_states(self) -> int:
+        """With ``poll_states``: validate and record every neighbour state received since the last call
+        (the caller's thread does the work, once per control tick, as ``VehicleLink.drain`` does for
+        MAVLink). Returns how many were taken; 0 without ``poll_states``."""
+        sub = self._state_sub
+        if sub is None:
+            return 0
+        taken = 0
+        now = self.now()
+        for _ in range(self.state_buffer):  # bounded: at most what the ring can hold
+            try:
+                sample = sub.try_recv()
+            except Exception:  # the session is closing
+                break
+            if sample is None:
+                break
+            self._on_state(sample, now)
+            taken += 1
+        return taken
 
     def _next_seq(self) -> int:
         with self._seq_lock:
@@ -259,7 +291,7 @@ class DroneMeshNode:
     def _drop(self, reason: str) -> None:
         self.drops.count(reason)
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
+    def _on_state(self, sample: zenoh.Sample, now: float | None = None) -> None:
         try:
             pk = keys.parse_key(str(sample.key_expr))
             if pk is None or pk.kind != "state":
@@ -275,7 +307,8 @@ class DroneMeshNode:
             assert isinstance(st, DroneState)
             if st.drone_id != pk.drone_id:
                 return self._drop("key_mismatch")
-            now = self.now()
+            if now is None:
+                now = self.now()
             if st.t > now + self.cfg.future_tolerance_s:
                 return self._drop("future_timestamp")
             why = self._seqs.check(("state", st.drone_id), st.boot_id, st.seq, st.t)

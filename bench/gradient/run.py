@@ -3,8 +3,9 @@
     python bench/gradient/run.py [--repeats 200] [--markdown]
 
 Prints, for 0, 1, 2, 4, 6 and 8 overlapping neighbours (and each quadrature setting), the median and p90 time
-of ``CoverageProblem.drone_terms`` over many runs, the number of cells, and the gradient's largest error
-against central finite differences of J relative to the largest component of each variable.
+of ``CoverageProblem.drone_terms`` over many runs, the median CPU time of the calling thread (much less
+inflated than wall time when other processes share the cores), the number of cells, and the gradient's
+largest error against central finite differences of J relative to the largest component of each variable.
 """
 
 from __future__ import annotations
@@ -88,22 +89,25 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, numpy {np.__version__}")
     print(f"repeats per row: {args.repeats} (median and p90 of single calls)\n")
-    print("| quadrature | neighbours | cells | median ms | p90 ms | max rel. error vs FD |")
-    print("|---|---|---|---|---|---|")
+    print("| quadrature | neighbours | cells | median ms | p90 ms | median CPU ms | max rel. error vs FD |")
+    print("|---|---|---|---|---|---|---|")
     for label, settings in SETTINGS.items():
         problem = CoverageProblem(box(-200, -200, 200, 200), DENSITY, 1000.0, settings)
         for n in NEIGHBOURS:
             own, others = configuration(n)
             terms = problem.drone_terms(own, others)
-            times = []
+            times, cpu = [], []
             for _ in range(args.repeats):
+                c0 = time.thread_time()
                 t0 = time.perf_counter()
                 problem.drone_terms(own, others)
-                times.append(time.perf_counter() - t0)
+                t1 = time.perf_counter()
+                cpu.append(time.thread_time() - c0)
+                times.append(t1 - t0)
             times.sort()
             err = relative_error(problem, own, others)
             print(f"| {label} | {n} | {terms.cell_count} | {1e3 * statistics.median(times):.3f} | "
-                  f"{1e3 * times[int(0.9 * len(times))]:.3f} | {err:.1e} |")
+                  f"{1e3 * times[int(0.9 * len(times))]:.3f} | {1e3 * statistics.median(cpu):.3f} | {err:.1e} |")
 
 
 if __name__ == "__main__":

@@ -7,12 +7,14 @@ drone in the middle of the swarm bench's grid scenario (avoidance on, every angl
 neighbours as the mesh would hand them over, the own state moving a little every tick. Median and p99.
 
 Latency: an in-process vehicle model (``sitl_mock.Simulator``, one PX4 vehicle) and a ``VehicleLink``; a
-10 Hz loop does what the companion's tick does — ``link.drain()``, ``link.state()``, the compute above,
-``link.set_velocity`` — and the link's setpoint streamer is watched for the first
-SET_POSITION_TARGET_LOCAL_NED carrying each new command. Latency = that send time − the time the
-position telemetry the tick used was decoded (``VehicleState.position_time_s``). Not included: how long a
-datagram waited in the socket before the tick drained it (at most one tick period: telemetry and ticks
-both run at 10 Hz, unsynchronised); that age is reported separately from the vehicle's own clock.
+loop does what the companion's control loop does (``companion.node.loop``, triggered mode): from 3/4 of a
+period after the previous tick it waits for the socket to become readable, drains it, and ticks as soon
+as a new GLOBAL_POSITION_INT has been decoded — ``link.state()``, the compute above, then
+``link.set_velocity(..., send_now=True)``. Latency = the time the SET_POSITION_TARGET_LOCAL_NED carrying
+that tick's command went out − the time the socket became readable with the position in it (so it
+includes decoding, the compute and the send; not the kernel's own µs). ``--grid`` measures the previous
+design instead (ticks on a fixed 10 Hz grid, the socket drained by the tick): the position then also
+waits in the socket for up to a period.
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ import platform
 import statistics
 import sys
 import tempfile
-import threading
 import time
 import tomllib
 from pathlib import Path
@@ -113,7 +114,8 @@ def compute_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int) -> dic
             "compute_cpu_ms_p99": round(1e3 * _pct(cpu, 0.99), 3)}
 
 
-def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int) -> dict[str, Any]:
+def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, grid: bool = False) -> dict[str, Any]:
+    import select
     import socket
 
     from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink
@@ -128,29 +130,39 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int) -> dic
     lat, ages = [], []
     with sim:
         link = VehicleLink(LinkConfig(f"udpin://127.0.0.1:{port}", origin=GeodeticOrigin(47.397742, 8.545594, 488.0),
-                                      poll_interval_s=0.05)).open(timeout_s=10.0)
+                                      poll_interval_s=0.15)).open(timeout_s=10.0)  # as the companion
         try:
             streamer = link.streamer
-            pending: dict[int, float] = {}  # id(command) -> decode time of the telemetry it came from
-            lock = threading.Lock()
             raw_send = streamer._send
+            sent_at: list[float] = []
 
             def send(fields: Any) -> None:
                 raw_send(fields)
-                now = time.monotonic()
-                with lock:
-                    cmd = streamer._cmd
-                    t_decode = pending.pop(id(cmd), None)
-                if t_decode is not None:
-                    lat.append(now - t_decode)
+                sent_at.append(time.monotonic())
 
             streamer._send = send
             streamer.start()
-            next_t = time.monotonic()
+            fd = link.fileno()
+            assert fd is not None
+            period = 0.1
+            prev = time.monotonic()
+            seen = link.position_updates
             for k in range(ticks):
-                next_t += 0.1
-                time.sleep(max(0.0, next_t - time.monotonic()))
-                link.drain()
+                arrived: float | None = None
+                if grid:
+                    prev += period
+                    time.sleep(max(0.0, prev - time.monotonic()))
+                    link.drain()
+                else:
+                    time.sleep(max(0.0, prev + 0.75 * period - time.monotonic()))
+                    deadline = prev + 1.5 * period
+                    while link.position_updates == seen and time.monotonic() < deadline:
+                        r, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+                        t_ready = time.monotonic()
+                        if r and link.drain() and link.position_updates != seen:
+                            arrived = t_ready
+                    prev = time.monotonic()
+                seen = link.position_updates
                 st = link.state()
                 if st.position_time_s is None:
                     continue
@@ -158,9 +170,14 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int) -> dic
                 rb = readback(sc, rank, k)
                 core.footprint(rb.camera_state())
                 core.step(rb, nbrs, 0.1)
-                with lock:
-                    link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5)
-                    pending[id(streamer._cmd)] = st.position_time_s
+                n = len(sent_at)
+                # what link.set_velocity(..., send_now=True) does in control (here without a mode switch)
+                streamer.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5)
+                streamer.send_now()
+                if arrived is not None and len(sent_at) > n:
+                    lat.append(sent_at[n] - arrived)
+                elif grid and len(sent_at) > n:
+                    lat.append(sent_at[n] - st.position_time_s)  # from decode: the socket wait is on top
             time.sleep(0.2)
         finally:
             link.close()
@@ -175,6 +192,7 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=300)
     parser.add_argument("--drones", type=int, default=16)
     parser.add_argument("--no-latency", action="store_true")
+    parser.add_argument("--grid", action="store_true", help="latency of the fixed-grid loop (the old design)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -183,7 +201,8 @@ def main() -> None:
                                              f"{platform.python_version()}", "drones": args.drones}
         result.update(compute_bench(core, sc, rank, args.ticks))
         if not args.no_latency:
-            result.update(latency_bench(core, sc, rank, args.ticks))
+            result.update(latency_bench(core, sc, rank, args.ticks, grid=args.grid))
+            result["loop"] = "grid (socket drained by the tick)" if args.grid else "triggered by telemetry"
     print(json.dumps(result))
 
 

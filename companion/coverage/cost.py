@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 import shapely
@@ -29,24 +28,18 @@ from numpy.typing import NDArray
 from shapely.geometry import Polygon, box
 from shapely.strtree import STRtree
 
-from companion.coverage.camera import (
-    CameraSpec,
-    CameraState,
-    face_normal_focal_derivatives,
-    face_normals,
-    rotation,
-    rotation_derivatives,
-)
+from companion.coverage.camera import CameraSpec, CameraState
 from companion.coverage.density import DensityMap
 from companion.coverage.geometry import (
-    FIXED_EDGE,
     ConvexCell,
+    HalfPlane,
+    RawCell,
     cell_from_polygon,
-    clip_convex,
+    clip_convex_raw,
     fan_triangles,
-    split_by_convex,
+    split_cells,
 )
-from companion.coverage.quadrature import segments_points, triangles_points
+from companion.coverage.quadrature import segments_points_xy, triangles_points, triangles_points_xy
 
 FloatArray = NDArray[np.float64]
 
@@ -91,7 +84,9 @@ class DroneTerms:
 
 
 class _Prepared:
-    """Per-camera geometry reused by every integral: half-planes, normals and their derivatives.
+    """Per-camera geometry reused by every integral: position, gain K, the face normals n_k = Rᵀ e_k and
+    the ground half-planes, in plain floats (on 3-vectors and 3 × 3 matrices numpy's per-call cost is far
+    above the arithmetic; the boundary term's derivatives are in ``_boundary_gradient``).
 
     The footprint (clipped to ``clip_box``) and its bounding box are computed only with ``with_footprint``
     (the own camera): a neighbour is tested against the own footprint directly (``overlaps``).
@@ -106,52 +101,38 @@ class _Prepared:
         base = 4 * local_index
         self.halfplanes = [((nx, ny), nx * st.x + ny * st.y + nz * st.z, base + k)
                            for k, (nx, ny, nz) in enumerate(normals)]
-        self._normals = normals
-        self._camera = camera
-        self.footprint: ConvexCell | None = None
+        self.normals = normals
+        self.spec, self.state = spec, st
+        self.footprint: tuple[list[tuple[float, float]], list[int]] | None = None
         self.bbox: tuple[float, float, float, float] | None = None
         if with_footprint and st.z > 0:
-            self.footprint = clip_convex(clip_box, self.halfplanes)
+            self.footprint = clip_convex_raw(list(clip_box.vertices), list(clip_box.labels), self.halfplanes)
             if self.footprint is not None:
-                xs = [v[0] for v in self.footprint.vertices]
-                ys = [v[1] for v in self.footprint.vertices]
+                xs = [v[0] for v in self.footprint[0]]
+                ys = [v[1] for v in self.footprint[0]]
                 self.bbox = (min(xs), min(ys), max(xs), max(ys))
-
-    @cached_property
-    def normals_world(self) -> FloatArray:
-        """Rows n_k = Rᵀ e_k, shape (4, 3). Only the own camera needs the arrays."""
-        return np.array(self._normals)
-
-    @cached_property
-    def planar_norms(self) -> FloatArray:
-        """‖n_k,xy‖, shape (4,)."""
-        return np.hypot(self.normals_world[:, 0], self.normals_world[:, 1])
-
-    @cached_property
-    def _rotation(self) -> FloatArray:
-        st = self._camera.state
-        return rotation(st.yaw_rad, st.pan_rad, st.tilt_rad)
-
-    @cached_property
-    def _face_normals(self) -> FloatArray:
-        return face_normals(self._camera.spec, self._camera.state.focal_mm)
 
     def overlaps(self, other: _Prepared) -> bool:
         """Whether other's footprint meets this one's (which must have been computed)."""
         if self.footprint is None or other.position[2] <= 0.0:
             return False
-        return clip_convex(self.footprint, other.halfplanes) is not None
+        return clip_convex_raw(self.footprint[0], self.footprint[1], other.halfplanes) is not None
 
-    @cached_property
-    def angle_normals(self) -> FloatArray:
-        """m_wk = (∂R/∂ψ_w)ᵀ e_k, shape (3, 4, 3): ∂h_k/∂ψ_w = m_wkᵀ (q − p). Only the own camera needs it."""
-        st = self._camera.state
-        return np.stack([self._face_normals @ dr for dr in rotation_derivatives(st.yaw_rad, st.pan_rad, st.tilt_rad)])
-
-    @cached_property
-    def focal_normals(self) -> FloatArray:
-        """Rᵀ ∂e_k/∂f, shape (4, 3)."""
-        return face_normal_focal_derivatives(self._camera.spec, self._camera.state.focal_mm) @ self._rotation
+    def planes_that_may_cut(self, other: _Prepared) -> list[HalfPlane]:
+        """other's half-planes except those containing this footprint with a margin: every cell lies in
+        the footprint (up to rounding, far below the margin), so such a half-plane has every cell vertex
+        strictly inside, never cuts and never excludes a cell; ``split_cells`` gives the same cells without
+        evaluating it."""
+        assert self.footprint is not None
+        verts = self.footprint[0]
+        extent = max(max(abs(x), abs(y)) for x, y in verts)
+        kept = []
+        for plane in other.halfplanes:
+            (ax, ay), b, _ = plane
+            margin = 1e-9 * (1.0 + abs(b) + (abs(ax) + abs(ay)) * extent)
+            if max(ax * x + ay * y - b for x, y in verts) >= -margin:
+                kept.append(plane)
+        return kept
 
 
 class CoverageProblem:
@@ -173,6 +154,7 @@ class CoverageProblem:
         self._pieces = density.pieces(region)
         self._piece_cells = [cell_from_polygon(p.polygon) for p in self._pieces]
         self._tree = STRtree([p.polygon for p in self._pieces]) if self._pieces else None
+        self._piece_bounds = [p.polygon.bounds for p in self._pieces]
         evaluators = {id(p.evaluate) for p in self._pieces}
         self._shared_evaluator = self._pieces[0].evaluate if len(evaluators) == 1 else None
         x0, y0, x1, y1 = region.bounds
@@ -191,7 +173,7 @@ class CoverageProblem:
         if prep.footprint is None:
             result: Polygon = Polygon()
         else:
-            inter = Polygon(prep.footprint.vertices).intersection(self.region)
+            inter = Polygon(prep.footprint[0]).intersection(self.region)
             result = inter if isinstance(inter, Polygon) else _largest_polygon(inter)
         self._last_footprint = (camera, result)
         return result
@@ -206,7 +188,7 @@ class CoverageProblem:
             if own_prep.overlaps(candidate):
                 others.append(candidate)
         cams = [own_prep, *others]
-        cells = self._cells(own_prep, others)
+        cells = self._cells(own_prep, [own_prep.planes_that_may_cut(o) for o in others])
         return self._integrate(cams, cells)
 
     def cost_and_gradients(self, cameras: Mapping[int, Camera]) -> tuple[float, dict[int, DroneTerms]]:
@@ -223,24 +205,29 @@ class CoverageProblem:
         return self.cost_and_gradients(cameras)[0]
 
     # -- cells ---------------------------------------------------------------------------------------
-    def _cells(self, own: _Prepared, others: list[_Prepared]) -> list[tuple[ConvexCell, int, int]]:
-        """Cells of own's footprint: (cell, density piece index, bit mask of local cameras seeing it)."""
+    def _pieces_near(self, bbox: tuple[float, float, float, float]) -> list[int]:
+        """Indices (ascending) of the density pieces whose bounding box meets ``bbox``: what
+        ``STRtree.query(box(*bbox))`` returns, without building a shapely box per call for few pieces."""
+        x0, y0, x1, y1 = bbox
+        if len(self._piece_bounds) <= 64:  # a Python scan is cheaper than the shapely box + query up to ~100
+            return [k for k, (a, b, c, d) in enumerate(self._piece_bounds) if a <= x1 and c >= x0 and b <= y1
+                    and d >= y0]
+        assert self._tree is not None
+        return sorted(int(k) for k in self._tree.query(box(*bbox)))
+
+    def _cells(self, own: _Prepared, others: list[list[HalfPlane]]) -> list[RawCell]:
+        """Cells of own's footprint: (vertices, labels, density piece index, bit mask of local cameras
+        seeing it); ``others``: the overlapping neighbours' half-planes (those that may cut), in local order."""
         if own.bbox is None or self._tree is None:
             return []
-        cells: list[tuple[ConvexCell, int, int]] = []
-        for piece_index in self._tree.query(box(*own.bbox)):
-            inside = clip_convex(self._piece_cells[int(piece_index)], own.halfplanes)
+        cells: list[RawCell] = []
+        for piece_index in self._pieces_near(own.bbox):
+            piece = self._piece_cells[piece_index]
+            inside = clip_convex_raw(list(piece.vertices), list(piece.labels), own.halfplanes)
             if inside is not None:
-                cells.append((inside, int(piece_index), 1))
-        for local, other in enumerate(others, start=1):
-            bit = 1 << local
-            split: list[tuple[ConvexCell, int, int]] = []
-            for cell, piece_index, mask in cells:
-                inside, outside = split_by_convex(cell, other.halfplanes)
-                if inside is not None:
-                    split.append((inside, piece_index, mask | bit))
-                split.extend((o, piece_index, mask) for o in outside)
-            cells = split
+                cells.append((inside[0], inside[1], piece_index, 1))
+        for local, planes in enumerate(others, start=1):
+            cells = split_cells(cells, planes, 1 << local)
         return cells
 
     # -- integrals -----------------------------------------------------------------------------------
@@ -251,9 +238,11 @@ class CoverageProblem:
             q.height_fraction * min(float(c.position[2]) for c in cams),
         )
 
-    def _phi(self, points: FloatArray, piece_of_point: NDArray[np.intp]) -> FloatArray:
+    def _phi(self, points: FloatArray, piece_of_point: NDArray[np.intp] | None) -> FloatArray:
+        """φ at points (P, 2); ``piece_of_point`` is needed only when the pieces have different evaluators."""
         if self._shared_evaluator is not None:
             return self._shared_evaluator(points)
+        assert piece_of_point is not None
         phi = np.empty(len(points))
         evaluators: dict[int, list[int]] = {}
         for piece in np.unique(piece_of_point):
@@ -263,86 +252,119 @@ class CoverageProblem:
             phi[sel] = self._pieces[pieces[0]].evaluate(points[sel])
         return phi
 
-    def _information(self, cams: list[_Prepared], x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """K_j/‖q − p_j‖² (n, P) and ‖q − p_j‖² (n, P): cameras along rows, so every broadcast is along
-        contiguous rows (a (P, 1) − (1, n) layout is several times slower)."""
-        pos = np.array([c.position for c in cams])
-        gains = np.array([c.gain for c in cams])
-        dx = x[None, :] - pos[:, 0, None]
-        dy = y[None, :] - pos[:, 1, None]
-        d2 = dx * dx
-        d2 += dy * dy
-        d2 += (pos[:, 2] ** 2)[:, None]
-        return gains[:, None] / d2, d2
-
-    def _integrate(self, cams: list[_Prepared], cells: list[tuple[ConvexCell, int, int]]) -> DroneTerms:
-        grad = np.zeros(7)
+    def _integrate(self, cams: list[_Prepared], cells: list[RawCell]) -> DroneTerms:
+        """One pass over all cells: every quadrature point of every cell (interior, then the edges on own's
+        face lines) is generated, evaluated and reduced with a fixed number of numpy calls, so the cost
+        per tick is a few dozen calls plus one Python loop over the cells."""
         if not cells:
-            return DroneTerms(grad, 0.0, 0.0, 0.0, 0)
+            return DroneTerms(np.zeros(7), 0.0, 0.0, 0.0, 0)
         q = self.quadrature
         max_piece = self._max_piece(cams)
         y_inv = 1.0 / self.baseline
         n = len(cams)
-        masks = [m for _, _, m in cells]
-        membership = np.array([[(m >> j) & 1 for m in masks] for j in range(n)], dtype=float)  # (n, cells)
-        count_of_cell = membership.sum(axis=0)
-        piece_of_cell = np.array([p for _, p, _ in cells], dtype=np.intp)
         own = cams[0]
+        shared_phi = self._shared_evaluator is not None
+        planar_inv = [1.0 / math.hypot(nx, ny) for nx, ny, _ in own.normals]  # 1/‖n_k,xy‖
 
-        # interior points, then the points on cell edges that lie on own's four face lines: evaluated
-        # together so every numpy call runs once per tick
-        tris, tri_cell, starts, ends, faces, edge_cell = _cell_arrays([c for c, _, _ in cells])
-        pts, w, tri_index = triangles_points(tris, q.triangle_order, max_piece)
-        interior = len(pts)
-        cell_of_point = tri_cell[tri_index]
-        has_edges = len(starts) > 0
+        # per cell, in plain lists: fan triangles (x rows, y rows), the edges on own's face lines (labels
+        # 0–3; other cameras' are >= 4, fixed edges −1), and for each its cell (and piece) index
+        tri_x: list[float] = []
+        tri_y: list[float] = []
+        tri_owner: list[int] = []
+        seg_x: list[float] = []
+        seg_y: list[float] = []
+        seg_cell: list[int] = []
+        seg_face: list[int] = []
+        seg_scale: list[float] = []
+        inv_count: list[float] = []
+        for index, (v, labels, _, mask) in enumerate(cells):
+            nv = len(v)
+            x0, y0 = v[0]
+            for j in range(1, nv - 1):
+                (x1, y1), (x2, y2) = v[j], v[j + 1]
+                tri_x += (x0, x1, x2)
+                tri_y += (y0, y1, y2)
+            tri_owner += [index] * (nv - 2)
+            for j, label in enumerate(labels):
+                if 0 <= label < 4:
+                    (xa, ya), (xb, yb) = v[j], v[j + 1 if j + 1 < nv else 0]
+                    seg_x += (xa, xb)
+                    seg_y += (ya, yb)
+                    seg_cell.append(index)
+                    seg_face.append(label)
+                    seg_scale.append(planar_inv[label])
+            inv_count.append(1.0 / mask.bit_count())
+        tri_cells = np.array(tri_owner, dtype=np.intp)
+        pts, w, cell_of_point = triangles_points_xy(
+            np.array(tri_x + tri_y).reshape(-1, 3), q.triangle_order, max_piece, tri_cells
+        )
+        interior = w.shape[0]
+        has_edges = len(seg_face) > 0
         if has_edges:
-            bp, bw, seg = segments_points(starts, ends, q.segment_order, max_piece)
-            face = faces[seg]
-            pts = np.concatenate([pts, bp])
-            cell_of_point = np.concatenate([cell_of_point, edge_cell[seg]])
+            owners = np.array([seg_cell, seg_face], dtype=np.intp)
+            bp, bw, seg_owner = segments_points_xy(
+                np.array(seg_x + seg_y).reshape(-1, 2), q.segment_order, max_piece, owners, np.array(seg_scale)
+            )
+            face = seg_owner[1]
+            pts = np.concatenate([pts, bp], axis=1)
+            cell_of_point = np.concatenate([cell_of_point, seg_owner[0]])
 
-        phi = self._phi(pts, piece_of_cell[cell_of_point])
-        x, y = pts[:, 0].copy(), pts[:, 1].copy()
-        info, d2 = self._information(cams, x, y)
-        own_info = info[0]
+        piece_of_point = None
+        if not shared_phi:
+            piece_of_point = np.array([c[2] for c in cells], dtype=np.intp)[cell_of_point]
+        phi = self._phi(pts.T, piece_of_point)
+        x, y = pts[0], pts[1]
+
+        # K_j/‖q − p_j‖² per camera (rows) and point; the neighbours' sum only over the cameras seeing the
+        # point's cell
+        cam = np.array([[c.position[0] for c in cams], [c.position[1] for c in cams],
+                        [c.position[2] ** 2 for c in cams], [c.gain for c in cams]])
+        d2 = x - cam[0, :, None]
+        d2 *= d2
+        dy = y - cam[1, :, None]
+        dy *= dy
+        d2 += dy
+        d2 += cam[2, :, None]
+        info = cam[3, :, None] / d2
         if n > 1:
-            others_info = np.einsum("jp,jp->p", np.take(membership[1:], cell_of_point, axis=1), info[1:])
+            # bit j of each point's cell mask: whether neighbour j sees it ((n − 1, P) of 0/1)
+            members = (np.array([c[3] for c in cells])[cell_of_point] >> np.arange(1, n)[:, None]) & 1
+            others_info = (members * info[1:]).sum(axis=0)
+            others_info += y_inv
         else:
-            others_info = np.zeros(len(x))
-        j_without = 1.0 / (y_inv + others_info)
-        j_s = 1.0 / (y_inv + others_info + own_info)
+            others_info = np.full(len(x), y_inv)
+        j_without = 1.0 / others_info
+        others_info += info[0]
+        j_s = 1.0 / others_info
 
         # interior: shares, and ∂J_S/∂p, ∂J_S/∂f through K_own/‖q − p‖²
         wphi = w * phi[:interior]
         js_in = j_s[:interior]
-        count = count_of_cell[cell_of_point[:interior]]
-        covered_value = float(wphi @ ((self.baseline - js_in) / count))
+        share = wphi * np.array(inv_count)[cell_of_point[:interior]]  # 1/|S| weighted
+        covered_mass = float(share.sum())
+        covered_value = float(share @ (self.baseline - js_in))
         marginal_value = float(wphi @ (j_without[:interior] - js_in))
-        covered_mass = float(np.sum(wphi / count))
         d2_own = d2[0, :interior]
-        common = -wphi * js_in**2 * 2.0 * own.gain / d2_own**2
+        ratio = js_in / d2_own
+        common = wphi * (-2.0 * own.gain)
+        common *= ratio
+        common *= ratio  # −2 K φ w J_S² / ‖q − p‖⁴
+        total = float(common.sum())
+        sum_x, sum_y = (pts[:, :interior] @ common).tolist()
         px, py, pz = own.position
-        total = common.sum()
-        grad[0] = common @ x[:interior] - px * total
-        grad[1] = common @ y[:interior] - py * total
-        grad[2] = -pz * total
-        grad[6] = (common @ d2_own) / own.focal_mm
+        grad = [sum_x - px * total, sum_y - py * total, -pz * total, 0.0, 0.0, 0.0,
+                float(common @ d2_own) / own.focal_mm]
 
         if has_edges:
-            # boundary: jump × φ × outward normal velocity; sum per face first
-            jump = j_s[interior:] - j_without[interior:]
-            weight = bw * phi[interior:] * jump / own.planar_norms[face]
-            s0 = np.bincount(face, weight, minlength=4)
-            sx = np.bincount(face, weight * x[interior:], minlength=4)
-            sy = np.bincount(face, weight * y[interior:], minlength=4)
-            grad[0:3] += s0 @ own.normals_world
-            p = np.asarray(own.position)
-            m = own.angle_normals  # (3 angles, 4 faces, 3)
-            grad[3:6] += (m @ p) @ s0 - m[:, :, 0] @ sx - m[:, :, 1] @ sy
-            mf = own.focal_normals
-            grad[6] += (mf @ p) @ s0 - mf[:, 0] @ sx - mf[:, 1] @ sy
-        return DroneTerms(grad, covered_value, marginal_value, covered_mass, len(cells))
+            # boundary: jump × φ × outward normal velocity (1/‖n_k,xy‖ is in the weights); per face first
+            weight = bw * phi[interior:]
+            weight *= j_s[interior:] - j_without[interior:]
+            s0 = np.bincount(face, weight, minlength=4).tolist()
+            sx = np.bincount(face, weight * x[interior:], minlength=4).tolist()
+            sy = np.bincount(face, weight * y[interior:], minlength=4).tolist()
+            for k, value in enumerate(_boundary_gradient(own.spec, own.state, own.normals, s0, sx, sy)):
+                grad[k] += value
+        return DroneTerms(np.array(grad), covered_value, marginal_value, covered_mass, len(cells))
 
     def _mass_of_region(self) -> float:
         """∫_Q φ, finely (once per problem)."""
@@ -376,32 +398,66 @@ def _world_normals(spec: CameraSpec, st: CameraState) -> list[tuple[float, float
              e0 * r0[2] + e1 * r1[2] + e2 * r2[2]) for e0, e1, e2 in faces]
 
 
-def _cell_arrays(
-    cells: list[ConvexCell],
-) -> tuple[FloatArray, NDArray[np.intp], FloatArray, FloatArray, NDArray[np.intp], NDArray[np.intp]]:
-    """The cells' fan triangles (T, 3, 2) with their cell index, and their edges on the own camera's four
-    face lines (labels 0–3; other cameras' faces are >= 4): starts, ends (E, 2), face label and cell index.
-    Built as flat lists of floats, converted once (nested tuples convert several times slower)."""
-    tri: list[float] = []
-    tri_cell: list[int] = []
-    edge: list[float] = []
-    faces: list[int] = []
-    edge_cell: list[int] = []
-    for index, cell in enumerate(cells):
-        v, labels = cell.vertices, cell.labels
-        nv = len(v)
-        x0, y0 = v[0]
-        for j in range(1, nv - 1):
-            tri.extend((x0, y0, *v[j], *v[j + 1]))
-        tri_cell.extend([index] * (nv - 2))
-        for j, label in enumerate(labels):
-            if label != FIXED_EDGE and label < 4:
-                edge.extend((*v[j], *v[j + 1 if j + 1 < nv else 0]))
-                faces.append(label)
-                edge_cell.append(index)
-    edges = np.array(edge, dtype=float).reshape(-1, 2, 2)
-    return (np.array(tri, dtype=float).reshape(-1, 3, 2), np.array(tri_cell, dtype=np.intp), edges[:, 0],
-            edges[:, 1], np.array(faces, dtype=np.intp), np.array(edge_cell, dtype=np.intp))
+def _dot(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _boundary_gradient(
+    spec: CameraSpec, st: CameraState, normals: list[tuple[float, float, float]], s0: list[float],
+    sx: list[float], sy: list[float]
+) -> list[float]:
+    """The boundary term of ∂J/∂χ from per-face sums over own's face edges of weight (s0), weight·x (sx)
+    and weight·y (sy), weight = jump × φ × quadrature weight / ‖n_k,xy‖ (ERRATA 6).
+
+    With u_k = s0_k p − (sx_k, sy_k, 0): position Σ_k s0_k n_k; angle ψ Σ_k e_kᵀ (∂R/∂ψ) u_k; focal length
+    Σ_k (∂e_k/∂f)ᵀ R u_k — the same sums as ``face_normals(spec, f) @ rotation_derivatives(...)`` and
+    ``face_normal_focal_derivatives(...) @ rotation(...)`` dotted with u_k, written out in floats as
+    trace(M A) with A = Σ_k e_k u_kᵀ (3 × 3 numpy products and their dozen calls cost more than this).
+    """
+    px, py, pz = st.x, st.y, st.z
+    # u_k with R_flip = diag(1, −1, −1) applied, so the matrices below are R_i and ∂R_i/∂ψ without it
+    u = [(s0[k] * px - sx[k], sy[k] - s0[k] * py, -s0[k] * pz) for k in range(4)]
+    d02 = (u[0][0] - u[2][0], u[0][1] - u[2][1], u[0][2] - u[2][2])
+    s02 = (u[0][0] + u[2][0], u[0][1] + u[2][1], u[0][2] + u[2][2])
+    d13 = (u[1][0] - u[3][0], u[1][1] - u[3][1], u[1][2] - u[3][2])
+    s13 = (u[1][0] + u[3][0], u[1][1] + u[3][1], u[1][2] + u[3][2])
+    # the faces e_k = (0, α, −β), (γ, 0, −δ), (0, −α, −β), (−γ, 0, −δ) (camera.face_normals); their
+    # f-derivatives (0, α', β'), (γ', 0, δ'), (0, −α', β'), (−γ', 0, δ') (face_normal_focal_derivatives)
+    f, ll, lw = st.focal_mm, spec.sensor_length_mm, spec.sensor_width_mm
+    sl, sw = math.hypot(ll, 2 * f), math.hypot(lw, 2 * f)
+    alpha, beta, gamma, delta = 2 * f / sl, ll / sl, 2 * f / sw, lw / sw
+    sl3, sw3 = (ll**2 + 4 * f**2) ** 1.5, (lw**2 + 4 * f**2) ** 1.5
+    alpha_f, beta_f, gamma_f, delta_f = 2 * ll**2 / sl3, 4 * f * ll / sl3, 2 * lw**2 / sw3, 4 * f * lw / sw3
+    # rows of A = Σ_k e_k u_kᵀ and of A_f = Σ_k (∂e_k/∂f) u_kᵀ
+    a0 = (gamma * d13[0], gamma * d13[1], gamma * d13[2])
+    a1 = (alpha * d02[0], alpha * d02[1], alpha * d02[2])
+    a2 = (-beta * s02[0] - delta * s13[0], -beta * s02[1] - delta * s13[1], -beta * s02[2] - delta * s13[2])
+    f0 = (gamma_f * d13[0], gamma_f * d13[1], gamma_f * d13[2])
+    f1 = (alpha_f * d02[0], alpha_f * d02[1], alpha_f * d02[2])
+    f2 = (beta_f * s02[0] + delta_f * s13[0], beta_f * s02[1] + delta_f * s13[1], beta_f * s02[2] + delta_f * s13[2])
+    cy, sy_ = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+    cp, sp = math.cos(st.pan_rad), math.sin(st.pan_rad)
+    ct, s_t = math.cos(st.tilt_rad), math.sin(st.tilt_rad)
+    # R_pan R_yaw rows m0, m1, m2; R = R_tilt (R_pan R_yaw) has rows (ct m0 − st m2, m1, st m0 + ct m2)
+    m0, m1, m2 = (cy, sy_, 0.0), (-cp * sy_, cp * cy, sp), (sp * sy_, -sp * cy, cp)
+    # trace(R_tilt M A) = M-row·(ct A0 + st A2) for row 0 … grouped: with P = ct a0 + st a2, Q = ct a2 − st a0
+    pa = (ct * a0[0] + s_t * a2[0], ct * a0[1] + s_t * a2[1], ct * a0[2] + s_t * a2[2])
+    qa = (ct * a2[0] - s_t * a0[0], ct * a2[1] - s_t * a0[1], ct * a2[2] - s_t * a0[2])
+    # ∂(R_pan R_yaw)/∂yaw rows (−s, c, 0), (−cp c, −cp s, 0), (sp c, sp s, 0)
+    g_yaw = _dot((-sy_, cy, 0.0), pa) + _dot((-cp * cy, -cp * sy_, 0.0), a1) + _dot((sp * cy, sp * sy_, 0.0), qa)
+    # ∂(R_pan R_yaw)/∂pan rows 0, (sp s, −sp c, cp), (cp s, −cp c, −sp)
+    g_pan = _dot((sp * sy_, -sp * cy, cp), a1) + _dot((cp * sy_, -cp * cy, -sp), qa)
+    # ∂R_tilt/∂tilt (R_pan R_yaw) rows (−st m0 − ct m2, 0, ct m0 − st m2)
+    g_tilt = _dot(m0, qa) - _dot(m2, pa)
+    pf = (ct * f0[0] + s_t * f2[0], ct * f0[1] + s_t * f2[1], ct * f0[2] + s_t * f2[2])
+    qf = (ct * f2[0] - s_t * f0[0], ct * f2[1] - s_t * f0[1], ct * f2[2] - s_t * f0[2])
+    g_focal = _dot(m0, pf) + _dot(m1, f1) + _dot(m2, qf)
+    out = [0.0, 0.0, 0.0, g_yaw, g_pan, g_tilt, g_focal]
+    for k, (n0, n1, n2) in enumerate(normals):
+        out[0] += s0[k] * n0
+        out[1] += s0[k] * n1
+        out[2] += s0[k] * n2
+    return out
 
 
 def _largest_polygon(geometry: shapely.geometry.base.BaseGeometry) -> Polygon:

@@ -26,6 +26,9 @@ from companion.coverage.geometry import convex_pieces
 FloatArray = NDArray[np.float64]
 Evaluator = Callable[[FloatArray], FloatArray]
 
+#: up to this many points a Gaussian mixture evaluates all its terms in one (terms, points) array
+_BROADCAST_POINTS = 1 << 16
+
 
 @dataclass(frozen=True)
 class DensityPiece:
@@ -79,12 +82,38 @@ class GaussianMixture(DensityMap):
 
     def value(self, points: FloatArray) -> FloatArray:
         x, y = points[..., 0], points[..., 1]
+        if x.size <= _BROADCAST_POINTS and self.terms:
+            # all terms at once, (terms, points): a fixed ~10 numpy calls per evaluation instead of ~11 per
+            # term (the cost's quadrature calls this on a few thousand points per tick); the same values
+            return self._terms_array(x.reshape(-1), y.reshape(-1)).sum(axis=0).reshape(x.shape)
         total = np.zeros(np.shape(x))
         for t in self.terms:
             total = total + t.weight * np.exp(
                 -(((x - t.center[0]) / t.scale[0]) ** 2) - ((y - t.center[1]) / t.scale[1]) ** 2
             )
         return total
+
+    @cached_property
+    def _term_columns(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Centres, scales and weights as (terms, 1) columns."""
+        cols = np.array([[t.center[0], t.center[1], t.scale[0], t.scale[1], t.weight] for t in self.terms]).T
+        cx, cy, sx, sy, weight = (c[:, None].copy() for c in cols)
+        return cx, cy, sx, sy, weight
+
+    def _terms_array(self, x: FloatArray, y: FloatArray) -> FloatArray:
+        """weight · exp(−((x−cx)/sx)² − ((y−cy)/sy)²) per term (rows) and point, in place where possible."""
+        cx, cy, sx, sy, weight = self._term_columns
+        u = x - cx
+        u /= sx
+        u *= u
+        v = y - cy
+        v /= sy
+        v *= v
+        np.negative(u, out=u)
+        u -= v
+        np.exp(u, out=u)
+        u *= weight
+        return u
 
     def pieces(self, region: Polygon) -> list[DensityPiece]:
         return [DensityPiece(p, self.value) for p in convex_pieces(region)]

@@ -70,12 +70,13 @@ def clip(cell: ConvexCell, a: tuple[float, float], b: float, label: int) -> Conv
 
 
 def _area(verts: list[tuple[float, float]] | tuple[tuple[float, float], ...]) -> float:
+    # the shoelace sum in edge order 0→1, 1→2, …, n−1→0 (without an index modulo per edge)
     total = 0.0
-    n = len(verts)
-    for j in range(n):
-        x0, y0 = verts[j]
-        x1, y1 = verts[(j + 1) % n]
-        total += x0 * y1 - x1 * y0
+    x0, y0 = px, py = verts[0]
+    for x1, y1 in verts[1:]:
+        total += px * y1 - x1 * py
+        px, py = x1, y1
+    total += px * y0 - x0 * py
     return 0.5 * total
 
 
@@ -184,6 +185,145 @@ def split_by_convex(
         if out_part is not None:
             outside.append(out_part)
     return rest, outside
+
+
+#: A cell in the form the cost's hot path uses: (vertices, labels, density piece index, camera bit mask), the
+#: vertices and labels as in ConvexCell, as lists (a frozen dataclass per intermediate cell costs ≈ 1 µs).
+RawCell = tuple[list[tuple[float, float]], list[int], int, int]
+HalfPlane = tuple[tuple[float, float], float, int]
+
+
+def clip_convex_raw(
+    verts: list[tuple[float, float]], labels: list[int], halfplanes: list[HalfPlane]
+) -> tuple[list[tuple[float, float]], list[int]] | None:
+    """``clip_convex`` on bare vertex and label lists: the same vertices and labels, or None."""
+    cutting = []
+    for (ax, ay), b, label in halfplanes:
+        s = [ax * x + ay * y - b for x, y in verts]
+        if min(s) >= 0.0:
+            return None
+        if max(s) > 0.0:
+            cutting.append((ax, ay, b, label, s))
+    for index, (ax, ay, b, label, s) in enumerate(cutting):
+        if index:  # later cuts act on what the earlier ones left
+            s = [ax * x + ay * y - b for x, y in verts]
+            if max(s) <= 0.0:
+                continue
+            if min(s) >= 0.0:
+                return None
+        new_v: list[tuple[float, float]] = []
+        new_l: list[int] = []
+        n = len(verts)
+        for j in range(n):
+            k = j + 1 if j + 1 < n else 0
+            sp, sq = s[j], s[k]
+            if sp <= 0.0:
+                new_v.append(verts[j])
+                new_l.append(labels[j])
+                if sq > 0.0:
+                    t = sp / (sp - sq)
+                    (px, py), (qx, qy) = verts[j], verts[k]
+                    new_v.append((px + t * (qx - px), py + t * (qy - py)))
+                    new_l.append(label)
+            elif sq <= 0.0:
+                t = sp / (sp - sq)
+                (px, py), (qx, qy) = verts[j], verts[k]
+                new_v.append((px + t * (qx - px), py + t * (qy - py)))
+                new_l.append(labels[j])
+        if len(new_v) < 3 or _area(new_v) < _AREA_EPS:
+            return None
+        verts, labels = new_v, new_l
+    return verts, labels
+
+
+def split_cells(cells: list[RawCell], halfplanes: list[HalfPlane], bit: int) -> list[RawCell]:
+    """Every cell split by one more camera's convex set ∩{a·q ≤ b}: ``split_by_convex`` on each, in one
+    function (no per-cut calls or dataclasses), the inside part first with ``bit`` added to its mask, then
+    the outside parts. The same vertices, labels and order as ``split_by_convex``."""
+    result: list[RawCell] = []
+    append = result.append
+    for cell in cells:
+        verts, labels, piece, mask = cell
+        cutting = []
+        for (ax, ay), b, label in halfplanes:
+            s = [ax * x + ay * y - b for x, y in verts]
+            if min(s) >= 0.0:
+                break  # wholly outside one half-plane: the cell stays as it is
+            if max(s) > 0.0:
+                cutting.append((ax, ay, b, label, s))
+        else:
+            outside: list[RawCell] = []
+            inside_left = True  # (verts, labels) is what is still inside every cut so far
+            for index, (ax, ay, b, label, s) in enumerate(cutting):
+                if index:
+                    s = [ax * x + ay * y - b for x, y in verts]
+                    if max(s) <= 0.0:
+                        continue
+                    if min(s) >= 0.0:
+                        outside.append((verts, labels, piece, mask))
+                        inside_left = False
+                        break
+                in_v: list[tuple[float, float]] = []
+                in_l: list[int] = []
+                out_v: list[tuple[float, float]] = []
+                out_l: list[int] = []
+                n = len(verts)
+                for j in range(n):
+                    k = j + 1 if j + 1 < n else 0
+                    sp, sq = s[j], s[k]
+                    vj, lj = verts[j], labels[j]
+                    # the cases of split_by_line, by the sign of sp
+                    if sp < 0.0:
+                        in_v.append(vj)
+                        in_l.append(lj)
+                        if sq >= 0.0:
+                            t = sp / (sp - sq)
+                            qx, qy = verts[k]
+                            cross = (vj[0] + t * (qx - vj[0]), vj[1] + t * (qy - vj[1]))
+                            if sq > 0.0:
+                                in_v.append(cross)
+                                in_l.append(label)
+                            out_v.append(cross)
+                            out_l.append(lj)
+                    elif sp > 0.0:
+                        out_v.append(vj)
+                        out_l.append(lj)
+                        if sq <= 0.0:
+                            t = sp / (sp - sq)
+                            qx, qy = verts[k]
+                            cross = (vj[0] + t * (qx - vj[0]), vj[1] + t * (qy - vj[1]))
+                            in_v.append(cross)
+                            in_l.append(lj)
+                            if sq < 0.0:
+                                out_v.append(cross)
+                                out_l.append(label)
+                    else:  # on the line: in both parts; the crossing point is the vertex itself
+                        in_v.append(vj)
+                        in_l.append(lj)
+                        out_v.append(vj)
+                        out_l.append(lj)
+                        if sq != 0.0:
+                            t = sp / (sp - sq)
+                            qx, qy = verts[k]
+                            cross = (vj[0] + t * (qx - vj[0]), vj[1] + t * (qy - vj[1]))
+                            if sq > 0.0:
+                                in_v.append(cross)
+                                in_l.append(label)
+                            else:
+                                out_v.append(cross)
+                                out_l.append(label)
+                if len(out_v) >= 3 and _area(out_v) >= _AREA_EPS:
+                    outside.append((out_v, out_l, piece, mask))
+                if len(in_v) < 3 or _area(in_v) < _AREA_EPS:
+                    inside_left = False
+                    break
+                verts, labels = in_v, in_l
+            if inside_left:
+                append((verts, labels, piece, mask | bit))
+            result.extend(outside)
+            continue
+        append(cell)
+    return result
 
 
 def cell_from_polygon(polygon: Polygon) -> ConvexCell:

@@ -130,3 +130,83 @@ def segments_points(
     if len(out_p) == 1:
         return out_p[0], out_w[0], out_i[0]
     return np.concatenate(out_p), np.concatenate(out_w), np.concatenate(out_i)
+
+
+@lru_cache(maxsize=64)
+def _triangle_rule_rows(order: int, splits: int) -> tuple[FloatArray, FloatArray]:
+    """The [1, ξ, η] basis (3, R) of the split rule and half its weights (×½ is exact: ½|cross| is the area)."""
+    basis, w = _triangle_basis(order, splits)
+    return basis, 0.5 * w
+
+
+@lru_cache(maxsize=64)
+def _segment_rule_rows(order: int, splits: int) -> tuple[FloatArray, FloatArray]:
+    """The [1, t] basis (2, R) of the split segment rule and its weights."""
+    t, w = segment_rule(order, splits)
+    return np.vstack([np.ones(len(t)), t]), w
+
+
+# a, b, c (columns of a (·, 3) vertex block) -> a, b − a, c − a, c − b: exact (±1 and 0 coefficients)
+_TRIANGLE_DIFFERENCES = np.array([[1.0, -1.0, -1.0, 0.0], [0.0, 1.0, 0.0, -1.0], [0.0, 0.0, 1.0, 1.0]])
+# start, end -> start, end − start
+_SEGMENT_DIFFERENCES = np.array([[1.0, -1.0], [0.0, 1.0]])
+
+
+def triangles_points_xy(
+    vertices: FloatArray, order: int, max_piece_m: float, owner: NDArray[np.intp]
+) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """``triangles_points`` for the hot path, in a layout with fewer, larger numpy calls.
+
+    ``vertices`` (2T, 3): rows 0..T−1 the x of each triangle's corners a, b, c, rows T..2T−1 their y.
+    ``owner`` (T,) or (k, T): integer labels per triangle. Returns the points as coordinate rows (2, P)
+    (x and y contiguous), the weights (P,) (areas included) and the owners per point ((P,) or (k, P)).
+    The same points and weights as ``triangles_points`` up to rounding.
+    """
+    count = len(vertices) // 2
+    d = vertices @ _TRIANGLE_DIFFERENCES  # (2T, 4): a, ab, ac, bc
+    dx, dy = d[:count, 1:], d[count:, 1:]
+    sq = dx * dx
+    sq += dy * dy
+    longest_sq = sq.max(axis=1)
+    double_area = np.abs(dx[:, 0] * dy[:, 1] - dy[:, 0] * dx[:, 1])
+    # the split count grows with the length: equal for the shortest and the longest means one rule for all
+    # (the common case), decided on two floats instead of per triangle
+    first = splits_for(math.sqrt(float(longest_sq.min())), max_piece_m)
+    if first == splits_for(math.sqrt(float(longest_sq.max())), max_piece_m):
+        basis, w = _triangle_rule_rows(order, first)
+        pts = (d[:, :3] @ basis).reshape(2, -1)
+        return pts, np.multiply.outer(double_area, w).ravel(), np.repeat(owner, len(w), axis=-1)
+    splits = _split_counts(np.sqrt(longest_sq), max_piece_m)
+    out_p, out_w, out_o = [], [], []
+    for m in np.unique(splits):
+        idx = np.nonzero(splits == m)[0]
+        basis, w = _triangle_rule_rows(order, int(m))
+        out_p.append((d[np.concatenate([idx, idx + count]), :3] @ basis).reshape(2, -1))
+        out_w.append(np.multiply.outer(double_area[idx], w).ravel())
+        out_o.append(np.repeat(owner[..., idx], len(w), axis=-1))
+    return np.concatenate(out_p, axis=1), np.concatenate(out_w), np.concatenate(out_o, axis=-1)
+
+
+def segments_points_xy(
+    ends: FloatArray, order: int, max_piece_m: float, owner: NDArray[np.intp], scale: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """``segments_points`` in the layout of ``triangles_points_xy``: ``ends`` (2E, 2), rows 0..E−1 the x of
+    each segment's start and end, rows E..2E−1 their y; weights = arc length × ``scale`` (E,) × rule weight."""
+    count = len(ends) // 2
+    d = ends @ _SEGMENT_DIFFERENCES  # (2E, 2): start, end − start
+    length = np.hypot(d[:count, 1], d[count:, 1])
+    first = splits_for(float(length.min()), max_piece_m)
+    if first == splits_for(float(length.max()), max_piece_m):
+        basis, w = _segment_rule_rows(order, first)
+        pts = (d @ basis).reshape(2, -1)
+        return pts, np.multiply.outer(length * scale, w).ravel(), np.repeat(owner, len(w), axis=-1)
+    splits = _split_counts(length, max_piece_m)
+    length *= scale
+    out_p, out_w, out_o = [], [], []
+    for m in np.unique(splits):
+        idx = np.nonzero(splits == m)[0]
+        basis, w = _segment_rule_rows(order, int(m))
+        out_p.append((d[np.concatenate([idx, idx + count])] @ basis).reshape(2, -1))
+        out_w.append(np.multiply.outer(length[idx], w).ravel())
+        out_o.append(np.repeat(owner[..., idx], len(w), axis=-1))
+    return np.concatenate(out_p, axis=1), np.concatenate(out_w), np.concatenate(out_o, axis=-1)

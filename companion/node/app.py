@@ -4,9 +4,11 @@
 threads), the gimbal manager and camera clients, and the mesh node (Zenoh callbacks hand events into the
 loop with ``AsyncioSink``), then runs, in one TaskGroup:
 
-* the **control loop** (``FixedRateLoop`` at ``control.rate_hz``): read-back -> mesh state out ->
-  controller -> velocity command (picked up by the 20 Hz setpoint thread, which never waits for the loop)
-  and gimbal/zoom targets -> flight record;
+* the **control loop** (``FixedRateLoop`` at ``control.rate_hz``): drain MAVLink and the neighbours' states
+  -> read-back -> mesh state out -> controller -> velocity and gimbal setpoints sent at once (the link's
+  streamer thread is the backstop: it sends the last command whenever a tick is late, and zero once that
+  command has expired) and the zoom target -> flight record. One tick, one set of setpoints: no thread
+  wakes between ticks while the loop keeps time;
 * the **action worker**: operator commands (start, hold, land, rtl) run one at a time in threads, so a
   30-second take-off never blocks the loop;
 * the **zoom worker**: acknowledged zoom commands off the loop;
@@ -76,6 +78,11 @@ class CompanionApp:
         self._last_outage_t: float | None = None  # clock time of the last tick that saw an outage
         self._failsafe_mode: str | None = None  # the autopilot held us after an outage: take control back
         self._lossy: list[Any] = []
+        self._telemetry = asyncio.Event()  # new position telemetry: the control loop ticks on it
+        self._positions_seen = 0
+        self._idle_wakes = 0
+        self._reader_fd: int | None = None
+        self._socket_broken = False
 
     # ------------------------------------------------------------------ helpers
     def t(self) -> float:
@@ -107,7 +114,8 @@ class CompanionApp:
             connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
             setpoint_rate_hz=v.setpoint_rate_hz * k, signing_key_path=v.signing_key,
             heartbeat_timeout_s=max(1.0, 3.0 / k),
-            poll_interval_s=0.05,  # the tick drains the socket itself; the reader wakes ≤ 20/s in between
+            # the tick drains the socket itself; the reader steps in only when a tick is half a period late
+            poll_interval_s=1.5 / (c.gains.rate_hz * k),
         )
         self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
         setpoint_loss_s: float | None = None
@@ -115,7 +123,9 @@ class CompanionApp:
             report = self.link.check_failsafe(override=v.failsafe_override)
             setpoint_loss_s = max((float(f.value) for f in report.findings
                                    if f.param in SETPOINT_LOSS_PARAMS and f.value is not None), default=None)
-        self.gimbal = GimbalManagerClient(self.link, component=v.gimbal_component, rate_hz=10.0 * k)
+        # no gimbal thread: its setpoint rides on the velocity setpoint (sent by the tick, or the backstop)
+        self.gimbal = GimbalManagerClient(self.link, component=v.gimbal_component, rate_hz=None)
+        self.link.streamer.add_extra(self.gimbal.send_once)
         drivable = {"x", "y", "z", "yaw"}
         limits = c.limits
         try:
@@ -135,8 +145,10 @@ class CompanionApp:
             spec = spec or found
             if self.camera_client.can_zoom:
                 drivable.add("focal")
+            # the focal read-back at the tick rate only when the controller drives the zoom
+            zoom_hz = c.gains.rate_hz if "focal" in drivable and "focal" in c.free else 1.0
             with contextlib.suppress(Exception):
-                self.link.set_message_interval("CAMERA_SETTINGS", 10.0, v.camera_component)
+                self.link.set_message_interval("CAMERA_SETTINGS", zoom_hz, v.camera_component)
         except Exception as exc:
             log.warning("no camera information: %s", exc)
             self.camera_client.close()
@@ -160,7 +172,7 @@ class CompanionApp:
         assert self._aloop is not None
         cfg = MeshConfig.from_dict(self.config.mesh)
         self.node = DroneMeshNode(cfg, self.config.drone_id, origin=self.config.origin,
-                                  sink=AsyncioSink(self._aloop, self._on_mesh_event))
+                                  sink=AsyncioSink(self._aloop, self._on_mesh_event), poll_states=True)
         self.node.start()
         c = self.config
         if c.mesh_loss_pct > 0 or c.mesh_latency_ms > 0:  # test-only fault injection ([sim], docs/config.md)
@@ -204,14 +216,47 @@ class CompanionApp:
                 )
             self._set_state(FlightState.READY)
             self._mesh_ok_since = self.clock.now()
+            trigger = self._telemetry if self.link.fileno() is not None else None
             async with asyncio.TaskGroup() as tg:
-                tg.create_task(self.loop_runner.run(self._tick, stop))
+                tg.create_task(self.loop_runner.run(self._tick, stop, trigger=trigger, arm=self._watch_telemetry))
                 tg.create_task(self._action_worker(stop))
                 tg.create_task(self._zoom_worker(stop))
                 tg.create_task(self._housekeeping(stop))
             return 0
         finally:
+            self._unwatch_telemetry()  # on the loop thread, before the link closes the socket
             await asyncio.to_thread(self._shutdown)
+
+    def _watch_telemetry(self, on: bool) -> None:
+        """While the loop waits for its next tick: drain MAVLink whenever the socket is readable and trigger
+        the tick on a new position (between ticks datagrams wait in the socket: no wake-up for each)."""
+        if on and self._reader_fd is None and not self._socket_broken:
+            fd = self.link.fileno()
+            if fd is not None and self._aloop is not None:
+                self._aloop.add_reader(fd, self._on_mavlink_readable)
+                self._reader_fd = fd
+        elif not on:
+            self._unwatch_telemetry()
+
+    def _on_mavlink_readable(self) -> None:
+        link = self.link
+        before = link.dropped
+        if link.drain() == 0 and link.dropped == before:
+            self._idle_wakes += 1
+            if self._idle_wakes > 1000:  # readable but nothing to read, again and again: a broken socket
+                self._socket_broken = True
+                self._unwatch_telemetry()
+                log.warning("MAVLink socket keeps waking with nothing to read: ticking on the clock")
+            return
+        self._idle_wakes = 0
+        if link.position_updates != self._positions_seen:
+            self._telemetry.set()
+
+    def _unwatch_telemetry(self) -> None:
+        if self._reader_fd is not None and self._aloop is not None:
+            with contextlib.suppress(Exception):
+                self._aloop.remove_reader(self._reader_fd)
+        self._reader_fd = None
 
     def _shutdown(self) -> None:
         """Leave the vehicle holding, release the gimbal, close everything (each step on its own)."""
@@ -275,6 +320,8 @@ class CompanionApp:
         assert core is not None
         link.report_healthy()
         link.drain()  # the newest telemetry, read here once per tick (the reader thread is the backstop)
+        self._positions_seen = link.position_updates  # the next tick waits for a newer one
+        node.drain_states()  # and the neighbours' newest states, held in Zenoh since the last tick
         rb, problem = self._readback()
         if problem in OUTAGE or (problem or "").startswith("implausible"):
             self._last_outage_t = now
@@ -291,7 +338,7 @@ class CompanionApp:
                                    camera=_mesh_camera(core.camera))
         if self.state is FlightState.STAGGERING:
             if problem is not None:  # no fresh altitude: stop the vertical move until it is back
-                link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+                link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale, send_now=True)
                 return
             self._stagger_tick(rb)
             return
@@ -329,10 +376,11 @@ class CompanionApp:
         cmd = out.command
         k = self.config.time_scale
         vx, vy, vz = cmd.velocity_enu_m_s
-        link.set_velocity(vx, vy, vz, cmd.yaw_rate_rad_s, validity_s=0.5 / k)
         if self.gimbal is not None and self.gimbal.in_control:
             with contextlib.suppress(Exception):
                 self.gimbal.set_target(out.pan_target_rad, out.tilt_target_rad)
+        # out now, with the gimbal target: telemetry-to-setpoint latency is this tick's compute time
+        link.set_velocity(vx, vy, vz, cmd.yaw_rate_rad_s, validity_s=0.5 / k, send_now=True)
         if "focal" in core.free and self.camera_client is not None:
             self._zoom_target = out.focal_target_mm
             self._zoom_event.set()
@@ -354,25 +402,25 @@ class CompanionApp:
     def _hold_in_place(self, why: str) -> None:
         """Inputs lost while in control: zero velocity (the stream keeps going), say so once."""
         if self.link.in_control:
-            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale, send_now=True)
         if self.state is FlightState.COVERING and self.paused_reason != why:
             self._event("paused", why)
             self.paused_reason = why
 
     def _stagger_tick(self, rb: ReadBack) -> None:
         if self._stagger is None:  # reached: the handover to the autopilot is queued or running; stay put
-            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale, send_now=True)
             return
         target_m, then = self._stagger
         err = target_m - rb.z_m
         lim = self.config.limits.max_climb_m_s
         if abs(err) < 1.0:
-            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale)
+            self.link.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5 / self.config.time_scale, send_now=True)
             self._stagger = None
             self._actions.put_nowait(("handover", then))
             return
         vz = max(-lim, min(lim, 0.8 * err))
-        self.link.set_velocity(0.0, 0.0, vz, 0.0, validity_s=0.5 / self.config.time_scale)
+        self.link.set_velocity(0.0, 0.0, vz, 0.0, validity_s=0.5 / self.config.time_scale, send_now=True)
 
     # ------------------------------------------------------------------ mesh events (in the loop)
     def _on_mesh_event(self, ev: Any) -> None:

@@ -37,7 +37,9 @@ class VehicleSettings:
     connection: str
     target_system: int | None = None
     signing_key: str | None = None
-    setpoint_rate_hz: float = 20.0
+    #: the slowest the setpoint stream may go: the control tick sends a setpoint every tick, and the streamer
+    #: thread sends the last command whenever 1 / this passes without one (a late tick is covered in 0.15 s)
+    setpoint_rate_hz: float = 7.0
     #: refuse to fly when the autopilot's failsafe parameters would leave the drone flying uncontrolled
     check_failsafe: bool = True
     failsafe_override: bool = False
@@ -150,7 +152,7 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         connection=connection,
         target_system=target,
         signing_key=vf.string("signing_key", None),
-        setpoint_rate_hz=vf.number("setpoint_rate_hz", 20.0, minimum=10.0, maximum=200.0),
+        setpoint_rate_hz=vf.number("setpoint_rate_hz", 7.0, minimum=5.0, maximum=200.0),
         check_failsafe=_bool(vf, "check_failsafe", True),
         failsafe_override=_bool(vf, "failsafe_override", False),
         connect_timeout_s=vf.number("connect_timeout_s", 30.0, positive=True),

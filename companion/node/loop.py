@@ -4,6 +4,15 @@
 (``dt`` is the time since the previous tick, so a late tick integrates the real interval). A tick that
 ends after the next grid point counts as an *overrun*; the loop then skips the missed grid points instead
 of running them back to back. ``stats`` gives the achieved rate and the overruns.
+
+With ``trigger`` (an ``asyncio.Event``, e.g. set when new position telemetry arrives) the loop ticks when
+it is set instead of on a grid: never sooner than ``EARLIEST`` of a period after the previous tick, and at
+``LATEST`` periods at the latest when nothing triggers (telemetry lost: the tick still runs, sees the stale
+data and holds); a tick from that deadline counts as an overrun. ``arm(True)`` is called when the loop
+starts waiting for the trigger and ``arm(False)`` when it stops, so whoever sets it need only watch in that
+window (the companion reads its MAVLink socket then, not on every datagram). Ticking on arrival removes
+the sampling delay between the autopilot's telemetry and the setpoint computed from it: with both at
+10 Hz on unsynchronised grids the newest position was 0–100 ms old.
 """
 
 from __future__ import annotations
@@ -33,6 +42,12 @@ class LoopStats:
         return (self.ticks - 1) / (self.last_s - self.started_s)
 
 
+#: a triggered tick waits until this fraction of a period has passed since the previous one ...
+EARLIEST = 0.75
+#: ... and runs untriggered after this many periods
+LATEST = 1.5
+
+
 class FixedRateLoop:
     """Runs ``tick(now_s, dt_s)`` at ``rate_hz`` of ``clock`` until ``stop`` is set (or ``max_ticks``)."""
 
@@ -45,8 +60,12 @@ class FixedRateLoop:
 
     async def run(
         self, tick: Callable[[float, float], Awaitable[None] | None], stop: asyncio.Event,
-        max_ticks: int | None = None,
+        max_ticks: int | None = None, trigger: asyncio.Event | None = None,
+        arm: Callable[[bool], None] | None = None,
     ) -> None:
+        if trigger is not None:
+            await self._run_triggered(tick, stop, max_ticks, trigger, arm or (lambda on: None))
+            return
         start = self.clock.now()
         next_t = start + self.period_s
         previous = start
@@ -73,3 +92,50 @@ class FixedRateLoop:
                 missed = math.floor((after - next_t) / self.period_s) + 1
                 st.overruns += missed
                 next_t += missed * self.period_s
+
+    async def _run_triggered(
+        self, tick: Callable[[float, float], Awaitable[None] | None], stop: asyncio.Event,
+        max_ticks: int | None, trigger: asyncio.Event, arm: Callable[[bool], None],
+    ) -> None:
+        previous = self.clock.now()
+        self.stats.started_s = None
+        while not stop.is_set() and (max_ticks is None or self.stats.ticks < max_ticks):
+            early = previous + EARLIEST * self.period_s - self.clock.now()
+            if early > 0:
+                await self.clock.sleep(early)
+            late = False
+            if not trigger.is_set():
+                arm(True)
+                try:
+                    late = not await self._wait(trigger, previous + LATEST * self.period_s - self.clock.now())
+                finally:
+                    arm(False)
+            if stop.is_set():
+                break
+            trigger.clear()
+            now = self.clock.now()
+            dt = now - previous
+            previous = now
+            result = tick(now, dt)
+            if result is not None:
+                await result
+            st = self.stats
+            st.ticks += 1
+            st.started_s = now if st.started_s is None else st.started_s
+            st.last_s = now
+            if st.ticks > 1:
+                st.max_interval_s = max(st.max_interval_s, dt)
+            st.overruns += int(late)
+
+    async def _wait(self, trigger: asyncio.Event, timeout_s: float) -> bool:
+        """Until ``trigger`` is set (True) or ``timeout_s`` of the clock has passed (False)."""
+        if timeout_s <= 0:
+            return trigger.is_set()
+        waiter = asyncio.ensure_future(trigger.wait())
+        sleeper = asyncio.ensure_future(self.clock.sleep(timeout_s))
+        try:
+            await asyncio.wait((waiter, sleeper), return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for task in (waiter, sleeper):
+                task.cancel()
+        return trigger.is_set()

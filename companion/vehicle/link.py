@@ -12,9 +12,12 @@ Use::
     ...
     link.close()
 
-Threads: one reader thread drains the socket in batches (every ``poll_interval_s``), decodes, and updates the
-state, pending waits (COMMAND_ACK, PARAM_VALUE, ...) and subscribers; one heartbeat thread (1 Hz, onboard
-computer, component 191); the setpoint streamer thread (``link.streamer``, >= 10 Hz). Sends are serialised
+Threads: one reader thread drains the socket in batches, decodes, and updates the state, pending waits
+(COMMAND_ACK, PARAM_VALUE, ...) and subscribers — unless someone else drained it within ``poll_interval_s``:
+a control loop that calls ``drain()`` every tick does the reading itself, and the reader only steps in when
+the loop stops; one heartbeat thread (1 Hz, onboard computer, component 191); the setpoint streamer thread
+(``link.streamer``: a setpoint at least every 1 / ``setpoint_rate_hz``; ``set_velocity(..., send_now=True)``
+sends from the caller at once). Sends are serialised
 by a lock. Nothing here touches an asyncio loop, so the loop never blocks on MAVLink: read ``state()`` and
 ``health()`` per tick, call blocking operations through the ``*_async`` wrappers (``asyncio.to_thread``), and
 use ``subscribe_queue`` to get chosen messages into the loop.
@@ -37,6 +40,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import os
 import select
 import threading
@@ -139,8 +143,10 @@ class VehicleLink:
         self._last_ts_save_s = 0.0
         self._refused: VehicleLinkError | None = None
         self._recv_lock = threading.Lock()  # the reader thread and drain() take turns on the socket
+        self._last_drain_s = -math.inf  # time.monotonic() of the last drain, by anyone
         self._drop_ids: set[int] = set()
         self.dropped = 0  # frames dropped unparsed (drop_messages)
+        self.position_updates = 0  # GLOBAL_POSITION_INT messages from our autopilot (a new fix for a tick)
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
@@ -482,12 +488,16 @@ class VehicleLink:
         self._ap().rtl(self)
 
     def set_velocity(
-        self, vx_m_s: float, vy_m_s: float, vz_m_s: float, yaw_rate_rad_s: float, validity_s: float = 0.5
+        self, vx_m_s: float, vy_m_s: float, vz_m_s: float, yaw_rate_rad_s: float, validity_s: float = 0.5,
+        send_now: bool = False,
     ) -> None:
-        """New velocity command, swarm ENU m/s and yaw rate rad/s (clockwise = dψ^r/dt). Ignored when not in
-        control (after a takeover the stream is stopped and stays stopped)."""
+        """New velocity command, swarm ENU m/s and yaw rate rad/s (clockwise = dψ^r/dt); ``send_now`` sends it
+        from this thread at once instead of at the streamer's next turn. Ignored when not in control (after a
+        takeover the stream is stopped and stays stopped)."""
         if self._in_control:
             self.streamer.set_velocity(vx_m_s, vy_m_s, vz_m_s, yaw_rate_rad_s, validity_s)
+            if send_now:
+                self.streamer.send_now()
 
     async def take_control_async(self, after_takeover: bool = False) -> None:
         """``take_control`` without blocking the loop."""
@@ -593,6 +603,15 @@ class VehicleLink:
             if mid is not None:
                 self._drop_ids.discard(int(mid))
 
+    def fileno(self) -> int | None:
+        """The file descriptor telemetry arrives on (for an event loop's ``add_reader``: drain when it is
+        readable), or None when the connection has none."""
+        port = getattr(self._conn, "port", None)
+        try:
+            return int(port.fileno()) if port is not None else None
+        except (AttributeError, OSError, ValueError):
+            return None
+
     def drain(self) -> int:
         """Read and handle every frame queued now; returns how many were handled. Call it once per control
         tick, right before ``state()``: the tick sees the newest telemetry without the reader thread
@@ -603,6 +622,7 @@ class VehicleLink:
             return self._drain_locked()
 
     def _drain_locked(self) -> int:
+        self._last_drain_s = time.monotonic()
         conn = self._conn
         handled = 0
         for _ in range(1000):  # drain what is there, bounded
@@ -621,6 +641,11 @@ class VehicleLink:
         conn = self._conn
         fd = getattr(getattr(conn, "port", None), "fileno", None)
         while not self._stop.is_set():
+            since = time.monotonic() - self._last_drain_s
+            if since < self.config.poll_interval_s:  # a control loop is draining: stay out of its way
+                self._stop.wait(self.config.poll_interval_s - since)
+                self._check_connection()
+                continue
             if fd is not None:
                 try:
                     select.select([fd()], [], [], 0.1)
@@ -672,6 +697,7 @@ class VehicleLink:
             self._watch_mode()
         elif mtype == "GLOBAL_POSITION_INT":
             self.home_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
+            self.position_updates += 1
         self.waiters.dispatch(msg)
         with self._sub_lock:
             subs = list(self._subscribers)

@@ -1,11 +1,14 @@
-"""Velocity + yaw-rate setpoints and the fixed-rate streamer thread.
+"""Velocity + yaw-rate setpoints and the setpoint streamer.
 
 The controller calls ``SetpointStreamer.set_velocity(vx, vy, vz, yaw_rate, validity_s)`` in the swarm frame
-(ENU, m/s; yaw rate clockwise rad/s = dψ^r/dt) whenever it has a new command. The streamer's own thread
-sends SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED at ``rate_hz`` (>= 10 Hz, default 20 Hz) no
-matter how long the controller takes; a command older than its validity is sent as zero velocity and zero
-yaw rate. Other per-tick senders (the gimbal attitude stream) can ride on the same thread with
-``add_extra``. ``max_gap_s`` is the largest gap seen between two sends (DESIGN §2: target ≤ 0.2 s).
+(ENU, m/s; yaw rate clockwise rad/s = dψ^r/dt) whenever it has a new command, and may send it at once with
+``send_now()`` (the companion's control tick does: the setpoint leaves the moment it is computed). The
+streamer's own thread guarantees the stream: whenever ``1 / rate_hz`` passes with no setpoint sent, it sends
+the current command, so a caller that sends at ``rate_hz`` or faster never wakes it to send, and a caller
+that stops (a slow tick, a pause) leaves a ``rate_hz`` stream behind it. SET_POSITION_TARGET_LOCAL_NED goes
+out in MAV_FRAME_LOCAL_NED; a command older than its validity is sent as zero velocity and zero yaw rate.
+Other per-setpoint senders (the gimbal attitude) can ride along with ``add_extra``. ``max_gap_s`` is the
+largest gap seen between two sends (DESIGN §2: target ≤ 0.2 s).
 """
 
 from __future__ import annotations
@@ -35,7 +38,9 @@ TYPE_MASK_VELOCITY_YAW_RATE = IGNORE_PX | IGNORE_PY | IGNORE_PZ | IGNORE_AX | IG
 #: velocity + yaw angle = 0x09C7 = 2503.
 TYPE_MASK_VELOCITY_YAW = IGNORE_PX | IGNORE_PY | IGNORE_PZ | IGNORE_AX | IGNORE_AY | IGNORE_AZ | IGNORE_YAW_RATE
 
-MIN_RATE_HZ = 10.0
+#: the slowest guaranteed stream: a 0.2 s gap at most (DESIGN §2; PX4 needs > 2 Hz, ArduPilot's GUID_TIMEOUT
+#: is 3 s)
+MIN_RATE_HZ = 5.0
 
 
 @dataclass(frozen=True)
@@ -96,10 +101,10 @@ SendVelocity = Callable[[dict[str, float | int]], None]
 
 
 class SetpointStreamer:
-    """Sends the current velocity command at a fixed rate from its own thread.
+    """Keeps a setpoint going out at least every ``1 / rate_hz`` (see the module docstring).
 
     ``send(fields)`` sends one SET_POSITION_TARGET_LOCAL_NED with the given fields (the link provides it).
-    Thread-safe: ``set_velocity`` may be called from any thread or the event loop.
+    Thread-safe: ``set_velocity`` and ``send_now`` may be called from any thread or the event loop.
     """
 
     def __init__(self, send: SendVelocity, rate_hz: float = 20.0, clock: Callable[[], float] = time.monotonic):
@@ -109,6 +114,7 @@ class SetpointStreamer:
         self.period_s = 1.0 / rate_hz
         self._clock = clock
         self._lock = threading.Lock()
+        self._send_lock = threading.Lock()  # one send at a time: the caller's and the thread's
         self._cmd: VelocityCommand = ZERO_COMMAND
         self._extras: list[Callable[[], None]] = []
         self._stop = threading.Event()
@@ -164,34 +170,40 @@ class SetpointStreamer:
             self._thread.join(timeout=2.0)
         self._thread = None
 
+    def send_now(self) -> None:
+        """Send the current command (and the extras) now, from the caller's thread; the thread's next send
+        moves to one period from now. Only while streaming: a stopped streamer sends nothing."""
+        if self.running:
+            self.tick()
+
     def tick(self) -> None:
-        """Send one setpoint now (the thread calls this; tests may too)."""
-        now = self._clock()
-        with self._lock:
-            cmd = self._cmd.effective_at(now)
-            extras = list(self._extras)
-        try:
-            self._send(ned_velocity_fields(cmd))
-        except OSError as exc:  # a send error must not kill the stream
-            log.warning("setpoint send failed: %s", exc)
-        self.last_sent = cmd
-        self.sent += 1
-        if self._last_send_s is not None:
-            self.max_gap_s = max(self.max_gap_s, now - self._last_send_s)
-        self._last_send_s = now
-        for fn in extras:
+        """Send one setpoint now (the thread and ``send_now`` call this; tests may too)."""
+        with self._send_lock:
+            now = self._clock()
+            with self._lock:
+                cmd = self._cmd.effective_at(now)
+                extras = list(self._extras)
             try:
-                fn()
-            except Exception:  # one broken extra must not stop the velocity stream
-                log.exception("extra setpoint sender failed")
+                self._send(ned_velocity_fields(cmd))
+            except OSError as exc:  # a send error must not kill the stream
+                log.warning("setpoint send failed: %s", exc)
+            self.last_sent = cmd
+            self.sent += 1
+            if self._last_send_s is not None:
+                self.max_gap_s = max(self.max_gap_s, now - self._last_send_s)
+            self._last_send_s = now
+            for fn in extras:
+                try:
+                    fn()
+                except Exception:  # one broken extra must not stop the velocity stream
+                    log.exception("extra setpoint sender failed")
 
     def _run(self) -> None:
-        next_s = time.monotonic()
+        self.tick()
         while not self._stop.is_set():
-            self.tick()
-            next_s += self.period_s
-            delay = next_s - time.monotonic()
-            if delay < -self.period_s:  # we fell far behind (machine overloaded): resync, do not burst
-                next_s = time.monotonic()
-                delay = 0.0
-            self._stop.wait(max(0.0, delay))
+            last = self._last_send_s
+            due_in = self.period_s if last is None else last + self.period_s - self._clock()
+            if due_in <= 0:  # nobody sent for a period: we do
+                self.tick()
+                due_in = self.period_s
+            self._stop.wait(due_in)

@@ -51,10 +51,12 @@ def assert_matches_finite_differences(problem: CoverageProblem, cameras: dict[in
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(states=st.lists(camera_states, min_size=1, max_size=6), problem=st.sampled_from(sorted(PROBLEMS)))
 def test_gradient_matches_finite_differences(states: list[CameraState], problem: str) -> None:
-    # coincident cameras share their edges: J has a kink there, no gradient to check
+    # coincident cameras share their edges: J has a kink there, no gradient to check; so do two cameras with
+    # the same height, attitude and focal length side by side (their footprints' edges lie on one line)
     for i, a in enumerate(states):
         for b in states[i + 1 :]:
             assume(abs(a.x - b.x) + abs(a.y - b.y) > 1.0)
+            assume((a.z, a.yaw_rad, a.pan_rad, a.tilt_rad, a.focal_mm) != (b.z, b.yaw_rad, b.pan_rad, b.tilt_rad, b.focal_mm))
     cameras = {k + 1: Camera(CameraSpec(), s) for k, s in enumerate(states)}
     assert_matches_finite_differences(PROBLEMS[problem], cameras)
 

@@ -95,6 +95,31 @@ def test_restart_accepted_replay_and_invalid_dropped(router: str) -> None:
                                          "non_finite": 1, "future_timestamp": 1}
 
 
+def test_polled_states_wait_in_zenoh_until_drained_then_pass_the_same_checks(router: str) -> None:
+    """``poll_states`` (the companion's mode): no callback thread; the tick's ``drain_states`` validates."""
+    sw = new_swarm()
+    with DroneMeshNode(client_cfg(router, sw), 1, origin=ORIGIN, poll_states=True) as node, \
+            open_session(client_cfg(router, sw)) as raw:
+        wait_until(lambda: raw.info.routers_zid(), 5)
+        time.sleep(0.3)  # let the node's subscription reach the router
+        t = node.now()
+        k5 = keys.state_key(sw, 5)
+        for seq in (1, 2, 3):
+            raw.put(k5, encode(state(5, boot_id=111, seq=seq, t=t)))
+        raw.put(k5, encode(state(5, boot_id=111, seq=2, t=t)))  # replay
+        raw.put(k5, b"\x93garbage")
+        raw.put(keys.state_key(sw, 6), encode(state(6, boot_id=5, seq=1, t=t, footprint=square(40, 0, 5))))
+        time.sleep(0.5)
+        assert node.neighbours.all(node.now()) == [] and node.drops.total() == 0  # nothing taken yet
+        taken: list[int] = []
+        assert wait_until(lambda: taken.append(node.drain_states()) or len(node.neighbours.all(node.now())) == 2, 5)
+        assert sum(taken) == 6
+        n5 = node.neighbours.get(5, node.now())
+        assert n5 is not None and n5.state.seq == 3
+        assert node.drops.snapshot() == {"replay": 1, "malformed": 1}
+        assert node.drain_states() == 0  # drained: nothing left
+
+
 def test_killed_process_leaves_coverage_within_lease_but_stays_in_avoidance(router: str) -> None:
     sw = new_swarm()
     cfg = client_cfg(router, sw)

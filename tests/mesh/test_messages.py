@@ -204,3 +204,44 @@ def test_fast_polygon_check_agrees_with_shapely(pts: list[tuple[float, float]]) 
         assert not simple_polygon(pts)
     else:
         assert simple_polygon(pts) == expected, pts
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(grid_pt, min_size=3, max_size=8))
+def test_convex_fast_path_only_says_yes_to_valid_rings(pts: list[tuple[float, float]]) -> None:
+    """``strictly_convex`` (the receive path's O(n) shortcut) never accepts what shapely would refuse, and
+    it accepts every strictly convex ring in either orientation."""
+    from shapely.geometry import Polygon
+
+    from mesh.messages import strictly_convex
+
+    poly = Polygon(pts)
+    if strictly_convex(pts):
+        assert poly.is_valid and poly.area > 0, pts
+    hull = poly.convex_hull
+    if hull.geom_type == "Polygon" and hull.area > 0:
+        ring = [(float(x), float(y)) for x, y in list(hull.exterior.coords)[:-1]]
+        assert strictly_convex(ring) and strictly_convex(ring[::-1]), ring
+
+
+def test_star_and_concave_rings_take_the_full_check() -> None:
+    """A pentagram turns the same way at every vertex but winds twice: not convex, and refused as not
+    simple; an L-shape is not convex but simple, and accepted."""
+    import math as m
+
+    from mesh.messages import strictly_convex
+
+    star = [(10 * m.cos(2 * m.pi * k * 2 / 5), 10 * m.sin(2 * m.pi * k * 2 / 5)) for k in range(5)]
+    assert not strictly_convex(star)
+    with pytest.raises(InvalidMessage) as e:
+        decode(_wire_with_footprint(star), expect_kind="state")
+    assert e.value.reason == "bad_polygon"
+    ell = [(0.0, 0.0), (20.0, 0.0), (20.0, 10.0), (10.0, 10.0), (10.0, 20.0), (0.0, 20.0)]
+    assert not strictly_convex(ell)
+    assert decode(_wire_with_footprint(ell), expect_kind="state").footprint == tuple(ell)
+
+
+def _wire_with_footprint(fp: list[tuple[float, float]]) -> bytes:
+    wire = state(4).to_wire()
+    wire["fp"] = [list(p) for p in fp]
+    return msgpack.packb(wire)

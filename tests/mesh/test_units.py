@@ -5,6 +5,8 @@ from __future__ import annotations
 import msgpack
 import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mesh import keys
 from mesh.config import MeshConfig
@@ -121,6 +123,38 @@ def test_neighbour_footprint_relevance_grows_with_age() -> None:
     own = square(0, 0, 10)  # 5 m gap between footprints
     assert tb.coverage_neighbours(own, 1000.0) == []
     assert [n.drone_id for n in tb.coverage_neighbours(own, 1001.5)] == [2]  # could have moved 7.5 m
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(-200, 200), st.floats(-200, 200), st.floats(1, 30), st.floats(0, 3)),
+                min_size=1, max_size=12),
+       st.floats(0, 20))
+def test_coverage_neighbours_box_prefilter_changes_nothing(
+    nbrs: list[tuple[float, float, float, float]], margin: float
+) -> None:
+    """The bounding-box shortcut in ``coverage_neighbours`` only skips what the exact footprint distance
+    would skip too (it is a lower bound)."""
+    from shapely.geometry import Polygon
+
+    t = 1000.0
+    tb = NeighbourTable(own_id=1, quiet_after_s=5.0)
+    own = square(0, 0, 12)
+    for i, (x, y, half, age) in enumerate(nbrs, start=2):
+        tb.update(state(i, t=t - age, x=x, y=y, footprint=square(x, y, half)), t)
+        tb.set_alive(i, True)
+    got = [n.drone_id for n in tb.coverage_neighbours(own, t, margin_m=margin)]
+    want = [n.drone_id for n in tb.all(t) if n.fresh
+            and Polygon(own).distance(Polygon(n.state.footprint)) <= margin + n.uncertainty_m]
+    assert got == want
+
+
+def test_parse_key_cache_returns_the_same_answers() -> None:
+    long_key = "ptzcov/" + "a" * 32 + "/drone/1/state" + "/x" * 40
+    for _ in range(2):
+        assert keys.parse_key("ptzcov/alpha/drone/7/state") == keys.ParsedKey("alpha", "state", 7)
+        assert keys.parse_key("ptzcov/alpha/drone/0/state") is None
+        assert keys.parse_key(long_key) is None
+    assert len(long_key) > keys.MAX_CACHED_KEY
 
 
 def test_neighbour_table_is_bounded() -> None:

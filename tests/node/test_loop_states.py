@@ -45,6 +45,67 @@ def test_an_overrun_skips_grid_points_instead_of_bursting() -> None:
     assert times[3] == pytest.approx(0.7)
 
 
+def test_triggered_loop_ticks_on_the_trigger_but_never_faster_than_three_quarters_of_a_period() -> None:
+    """Telemetry arriving during a tick (here: every tick sets the trigger) makes the next tick wait for
+    EARLIEST of a period, not run back to back."""
+    from companion.node.loop import EARLIEST
+
+    clock = VirtualClock()
+    loop = FixedRateLoop(clock, 10.0)
+    trigger = asyncio.Event()
+    times: list[float] = []
+
+    def tick(now: float, dt: float) -> None:
+        times.append(now)
+        trigger.set()
+
+    async def main() -> None:
+        trigger.set()
+        await loop.run(tick, asyncio.Event(), max_ticks=10, trigger=trigger)
+
+    asyncio.run(main())
+    gaps = [b - a for a, b in pairwise(times)]
+    assert gaps == pytest.approx([EARLIEST * 0.1] * 9)
+    assert loop.stats.overruns == 0
+
+
+def test_triggered_loop_without_telemetry_still_ticks_and_counts_each_late_tick() -> None:
+    """Telemetry lost: ticks go on at LATEST periods (the tick sees stale data and holds the vehicle)."""
+    from companion.node.loop import LATEST
+
+    clock = VirtualClock()
+    loop = FixedRateLoop(clock, 10.0)
+    times: list[float] = []
+    asyncio.run(loop.run(lambda now, dt: times.append(now), asyncio.Event(), max_ticks=5, trigger=asyncio.Event()))
+    assert times == pytest.approx([LATEST * 0.1 * (k + 1) for k in range(5)])
+    assert loop.stats.overruns == 5
+
+
+def test_triggered_loop_follows_a_trigger_from_elsewhere() -> None:
+    """A trigger set by another task (the MAVLink readable callback) at 9 Hz, on a real clock: one tick per
+    trigger, none of them late."""
+    from companion.node.clock import ScaledClock
+
+    loop = FixedRateLoop(ScaledClock(1.0), 10.0)
+    trigger = asyncio.Event()
+    stop = asyncio.Event()
+    times: list[float] = []
+
+    async def telemetry() -> None:
+        for _ in range(7):
+            await asyncio.sleep(1 / 9)
+            trigger.set()
+        await asyncio.sleep(0.05)
+        stop.set()
+
+    async def main() -> None:
+        await asyncio.gather(loop.run(lambda now, dt: times.append(now), stop, trigger=trigger), telemetry())
+
+    asyncio.run(main())
+    assert len(times) == 7 and loop.stats.overruns == 0
+    assert all(0.08 < b - a < 0.15 for a, b in pairwise(times))
+
+
 def test_loop_stops_on_event() -> None:
     clock = VirtualClock()
     loop = FixedRateLoop(clock, 50.0)

@@ -40,7 +40,7 @@ def test_invalid_commands_refused() -> None:
     with pytest.raises(ValueError):
         VelocityCommand(0, 0, 0, 0, 0.0, 0.0)
     with pytest.raises(ValueError):
-        SetpointStreamer(lambda f: None, rate_hz=5.0)
+        SetpointStreamer(lambda f: None, rate_hz=4.0)
 
 
 def test_streamer_ticks_send_current_then_zero() -> None:
@@ -71,3 +71,30 @@ def test_streamer_survives_send_errors() -> None:
     s.tick()
     s.tick()
     assert len(calls) == 2 and s.sent == 2
+
+
+def test_streamer_thread_only_fills_in_when_the_caller_stops_sending() -> None:
+    """A caller that sends faster than ``rate_hz`` (the companion's tick) never wakes the thread to send;
+    once the caller stops, the thread keeps the stream at ``rate_hz``."""
+    import threading
+    import time
+
+    sent_by: list[str] = []
+    s = SetpointStreamer(lambda f: sent_by.append(threading.current_thread().name), rate_hz=5.0)
+    s.start()
+    try:
+        s.set_velocity(1.0, 0.0, 0.0, 0.0, validity_s=5.0)
+        for _ in range(20):  # 1 s of sends every 50 ms: the thread's 200 ms never runs out
+            s.send_now()
+            time.sleep(0.05)
+        by_thread = sent_by.count("setpoint-streamer")
+        assert by_thread <= 1, sent_by  # at most the one it sends as it starts
+        assert s.max_gap_s < 0.2
+        n = len(sent_by)
+        time.sleep(1.0)  # the caller stops: the thread takes over at 5 Hz
+        assert 3 <= sent_by[n:].count("setpoint-streamer") <= 7
+    finally:
+        s.stop()
+    n = len(sent_by)
+    s.send_now()  # stopped: nothing goes out
+    assert len(sent_by) == n
