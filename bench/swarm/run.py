@@ -65,7 +65,8 @@ def _head(p: Path) -> str:
         return ""
 
 
-def run_once(n: int, window_s: float, speed: float, start_timeout_s: float) -> dict[str, Any]:
+def run_once(n: int, window_s: float, speed: float, start_timeout_s: float,
+             rate_hz: float | None = None) -> dict[str, Any]:
     run_dir = Path(tempfile.mkdtemp(prefix=f"bench-swarm-{n}-"))
     scenario = run_dir / f"grid-{n}.toml"
     scenario.write_text(grid_scenario(n), encoding="utf-8")
@@ -73,12 +74,13 @@ def run_once(n: int, window_s: float, speed: float, start_timeout_s: float) -> d
             "--duration", "100000", "--speed", f"{speed:g}", "--base-port", str(free_udp_block(n)),
             "--local-port-base", str(free_udp_block(n)), "--gcs-port", "0",
             "--mesh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--run-dir", str(run_dir / "run"),
-            "--sitl-param", "MPC_TKO_SPEED=3"]
+            "--sitl-param", "MPC_TKO_SPEED=3"] + (["--rate-hz", f"{rate_hz:g}"] if rate_hz else [])
+    nominal_hz = rate_hz or NOMINAL_HZ
     wall0 = time.monotonic()
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "COLUMNS": "160"})
     records = run_dir / "run" / "records"
-    result: dict[str, Any] = {"drones": n, "speed": speed}
+    result: dict[str, Any] = {"drones": n, "speed": speed, "nominal_tick_hz": nominal_hz}
     try:
         deadline = time.monotonic() + start_timeout_s
         while time.monotonic() < deadline and proc.poll() is None and _covering(records, n) < n:
@@ -131,7 +133,7 @@ def run_once(n: int, window_s: float, speed: float, start_timeout_s: float) -> d
     result["window_sim_s"] = round(hi - lo, 1)
     result["tick_rate_hz_min"] = round(min(rates), 2)
     result["tick_rate_hz_median"] = round(statistics.median(rates), 2)
-    result["tick_rate_ok_fraction"] = round(sum(r >= 0.95 * NOMINAL_HZ for r in rates) / len(rates), 3)
+    result["tick_rate_ok_fraction"] = round(sum(r >= 0.95 * nominal_hz for r in rates) / len(rates), 3)
     result["max_tick_interval_s"] = round(max(intervals), 3)
     result["covering"] = sum(1 for v in ticks.values() if v)
     try:
@@ -151,13 +153,15 @@ def main() -> None:
     parser.add_argument("--window", type=float, default=20.0, help="measured window, wall seconds")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--speed", type=float, default=1.0)
+    parser.add_argument("--rate-hz", type=float, default=None,
+                        help="control rate of every companion (default: the scenario's, 10 Hz)")
     parser.add_argument("--start-timeout", type=float, default=150.0)
     parser.add_argument("--json", action="store_true", help="one JSON object per run on stdout")
     args = parser.parse_args()
     for n in (int(s) for s in args.sizes.split(",")):
         for _ in range(args.repeats):
             try:
-                r = run_once(n, args.window, args.speed, args.start_timeout)
+                r = run_once(n, args.window, args.speed, args.start_timeout, args.rate_hz)
             except RuntimeError as exc:
                 r = {"drones": n, "error": str(exc)}
             print(json.dumps(r), flush=True)
