@@ -61,8 +61,10 @@ def gradient(quick: bool) -> str:
 
 def tick(quick: bool) -> str:
     ticks = 100 if quick else 600
-    cmd = f"python bench/tick/run.py --ticks {ticks}"
+    cmd = f"python bench/tick/run.py --ticks {ticks}  # and again with --grid"
     r = json.loads(_run(["bench/tick/run.py", "--ticks", str(ticks), "--json"], 900).strip().splitlines()[-1])
+    g = json.loads(_run(["bench/tick/run.py", "--ticks", str(ticks), "--json", "--grid"], 900)
+                   .strip().splitlines()[-1])
     return _header(cmd) + (
         "\n| measure | median | p99 | max | samples |\n|---|---|---|---|---|\n"
         f"| tick compute (footprint + controller step), {r['neighbours_given']} neighbours given, "
@@ -70,8 +72,12 @@ def tick(quick: bool) -> str:
         f"| {r['compute_ms_max']} ms | {r['ticks']} |\n"
         f"| the same, CPU time of the thread (not inflated by other processes) | {r['compute_cpu_ms_median']} ms "
         f"| {r['compute_cpu_ms_p99']} ms | | {r['ticks']} |\n"
-        f"| telemetry decoded → setpoint on the wire | {r.get('latency_ms_median', '–')} ms | "
-        f"{r.get('latency_ms_p99', '–')} ms | | {r.get('latency_samples', 0)} |\n")
+        f"| telemetry on the socket → setpoint on the wire (tick triggered by the position, the companion's loop) "
+        f"| {r.get('latency_ms_median', '–')} ms | {r.get('latency_ms_p99', '–')} ms | "
+        f"| {r.get('latency_samples', 0)} |\n"
+        f"| old fixed 10 Hz grid: telemetry *decoded* → setpoint on the wire (the position also waited 0–100 ms "
+        f"in the socket) | {g.get('latency_ms_median', '–')} ms | {g.get('latency_ms_p99', '–')} ms | "
+        f"| {g.get('latency_samples', 0)} |\n")
 
 
 def mesh(quick: bool) -> str:
@@ -87,7 +93,7 @@ def swarm(quick: bool, sizes: str) -> str:
     cmd = f"python bench/swarm/run.py --sizes {sizes} --window {window}"
     out = _run(["bench/swarm/run.py", "--sizes", sizes, "--window", str(window)], 3600)
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    lines = ["| drones | covering | companions at ≥ 95 % of 10 Hz | tick rate min / median (Hz) "
+    lines = ["| drones | covering | companions at ≥ 95 % of the nominal 10 Hz | tick rate min / median (Hz) "
              "| largest tick interval "
              "| largest setpoint gap | CPU total | companions / vehicle model / router / sim | CPU per companion "
              "median / max | PSS total | RSS per companion | start-up | sim speed | load |",

@@ -74,6 +74,7 @@ class MeshConfig:
     operator_public_key: str | None = None  # PEM path or 64 hex chars (see mesh.signing)
     state_rate_hz: float = 10.0
     status_rate_hz: float = 1.0
+    state_batches: bool = False  # take neighbour states from ptzcov/<swarm>/states (mesh.batches), not one by one
     quiet_after_s: float = 1.0  # a neighbour silent this long leaves the coverage set
     forget_after_s: float = 60.0  # ... and this long, the avoidance set
     max_neighbours: int = 64

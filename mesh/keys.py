@@ -2,6 +2,7 @@
 
 ```
 ptzcov/<swarm>/drone/<id>/state          DroneState, unsigned, ~10 Hz
+ptzcov/<swarm>/states                    batches of the newest states (mesh.batches; large local swarms)
 ptzcov/<swarm>/drone/<id>/alive          liveliness token (no payload)
 ptzcov/<swarm>/drone/<id>/status         DroneStatus, unsigned, ~1 Hz
 ptzcov/<swarm>/drone/<id>/ack            Ack, unsigned
@@ -51,6 +52,11 @@ def state_key(swarm: str, drone_id: int) -> str:
     return drone_key(swarm, drone_id, "state")
 
 
+def states_key(swarm: str) -> str:
+    """Batches of every drone's newest state (``mesh.batches``)."""
+    return f"{swarm_root(swarm)}/states"
+
+
 def alive_key(swarm: str, drone_id: int) -> str:
     return drone_key(swarm, drone_id, "alive")
 
@@ -83,13 +89,14 @@ class ParsedKey:
     """A key expression split into its parts. `drone_id` is None for `config/density` and `cmd/all`."""
 
     swarm: str
-    kind: str  # state | alive | status | ack | density | view_angle | cmd
+    kind: str  # state | alive | status | ack | density | view_angle | cmd | states
     drone_id: int | None
 
 
 _DRONE_RE = re.compile(r"^ptzcov/([A-Za-z0-9_-]{1,32})/drone/([1-9][0-9]{0,4})/(state|alive|status|ack)$")
 _VIEW_RE = re.compile(r"^ptzcov/([A-Za-z0-9_-]{1,32})/config/view_angle/([1-9][0-9]{0,4})$")
 _DENSITY_RE = re.compile(r"^ptzcov/([A-Za-z0-9_-]{1,32})/config/density$")
+_STATES_RE = re.compile(r"^ptzcov/([A-Za-z0-9_-]{1,32})/states$")
 _CMD_RE = re.compile(r"^ptzcov/([A-Za-z0-9_-]{1,32})/cmd/(all|[1-9][0-9]{0,4})$")
 
 
@@ -121,6 +128,9 @@ def _parse_key(key: str) -> ParsedKey | None:
     m = _DENSITY_RE.match(key)
     if m:
         return ParsedKey(m.group(1), "density", None)
+    m = _STATES_RE.match(key)
+    if m:
+        return ParsedKey(m.group(1), "states", None)
     m = _CMD_RE.match(key)
     if m:
         tgt = m.group(2)

@@ -32,6 +32,7 @@ import zenoh
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from mesh import keys
+from mesh.batches import decode_batch
 from mesh.config import MeshConfig, open_session
 from mesh.events import (
     CommandReceived,
@@ -132,12 +133,12 @@ class DroneMeshNode:
                                                 congestion_control=zenoh.CongestionControl.BLOCK,
                                                 priority=zenoh.Priority.INTERACTIVE_HIGH)
             self._decls += [self._pub_state, self._pub_status, self._pub_ack]
+            state_keys = keys.states_key(self.swarm) if self.cfg.state_batches else f"{root}/drone/*/state"
             if self.poll_states:  # kept in Zenoh until drain_states(): no Python thread wakes per state
-                self._state_sub = s.declare_subscriber(f"{root}/drone/*/state",
-                                                       zenoh.handlers.RingChannel(self.state_buffer))
+                self._state_sub = s.declare_subscriber(state_keys, zenoh.handlers.RingChannel(self.state_buffer))
                 self._decls.append(self._state_sub)
             else:
-                self._decls.append(s.declare_subscriber(f"{root}/drone/*/state", self._on_state))
+                self._decls.append(s.declare_subscriber(state_keys, self._on_state))
             self._decls.append(s.liveliness().declare_subscriber(f"{root}/drone/*/alive", self._on_alive,
                                                                   history=True))
             self._decls.append(s.declare_subscriber(f"{root}/config/**", self._on_config))
@@ -294,18 +295,39 @@ class DroneMeshNode:
     def _on_state(self, sample: zenoh.Sample, now: float | None = None) -> None:
         try:
             pk = keys.parse_key(str(sample.key_expr))
-            if pk is None or pk.kind != "state":
+            if pk is None or pk.kind not in ("state", "states"):
                 return self._drop("bad_key")
             if pk.swarm != self.swarm:
                 return self._drop("wrong_swarm")
-            if pk.drone_id == self.drone_id:
+            if pk.kind == "states":
+                return self._on_batch(sample.payload.to_bytes(), now)
+            assert pk.drone_id is not None
+            return self._accept_state(pk.drone_id, sample.payload.to_bytes(), now)
+        except Exception:  # never let a hostile message kill the callback thread
+            self._drop("malformed")
+        return None
+
+    def _on_batch(self, data: bytes, now: float | None) -> None:
+        try:
+            entries = decode_batch(data, self.cfg.limits, self.cfg.max_neighbours)
+        except InvalidMessage as e:
+            return self._drop(e.reason)
+        now = self.now() if now is None else now
+        for drone_id, payload in entries:
+            self._accept_state(drone_id, payload, now)
+        return None
+
+    def _accept_state(self, key_id: int, payload: bytes, now: float | None) -> None:
+        """Validate one state that came on the key of drone ``key_id`` and record it."""
+        try:
+            if key_id == self.drone_id:
                 return None  # our own, delivered locally
             try:
-                st = decode(sample.payload.to_bytes(), self.cfg.limits, expect_kind="state")
+                st = decode(payload, self.cfg.limits, expect_kind="state")
             except InvalidMessage as e:
                 return self._drop(e.reason)
             assert isinstance(st, DroneState)
-            if st.drone_id != pk.drone_id:
+            if st.drone_id != key_id:
                 return self._drop("key_mismatch")
             if now is None:
                 now = self.now()

@@ -2,6 +2,10 @@
 
     python -m mesh.router --listen tcp/127.0.0.1:7447 [--config mesh.toml] [--acl acl.json5]
                           [--tls-ca ca.pem --tls-cert router.pem --tls-key router.key] [--lease-ms 2000]
+                          [--swarm S --batch-states-hz 10]
+
+``--batch-states-hz`` also forwards swarm S's states in batches (``mesh.batches``: for drones configured
+with ``state_batches = true``; ``ptzcov sim`` does this for swarms of more than 16 drones).
 
 Prints one line ``READY zid=<zid> listen=<endpoints>`` on stdout once listening, then runs until
 SIGTERM/SIGINT (or stdin closes, with ``--exit-on-stdin-eof``), closing the session on the way out.
@@ -55,7 +59,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--tls-key")
     p.add_argument("--no-mtls", action="store_true", help="TLS without client certificates")
     p.add_argument("--exit-on-stdin-eof", action="store_true")
+    p.add_argument("--batch-states-hz", type=float, help="forward the swarm's states in batches at this rate")
     a = p.parse_args(argv)
+    if a.batch_states_hz is not None and not a.swarm:
+        raise SystemExit("mesh.router: --batch-states-hz needs --swarm")
     cfg = router_config(a)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -67,9 +74,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         threading.Thread(target=wait_eof, daemon=True).start()
     with open_session(cfg) as session:
+        batcher = None
+        if a.batch_states_hz is not None:
+            from mesh.batches import StateBatcher
+
+            batcher = StateBatcher(session, cfg.swarm, a.batch_states_hz, cfg.limits, cfg.max_neighbours).start()
         print(f"READY zid={session.info.zid()} listen={','.join(cfg.listen)}", flush=True)
-        while not stop.wait(0.5):
-            pass
+        try:
+            while not stop.wait(0.5):
+                pass
+        finally:
+            if batcher is not None:
+                batcher.close()
     return 0
 
 

@@ -216,7 +216,7 @@ class CompanionApp:
                 )
             self._set_state(FlightState.READY)
             self._mesh_ok_since = self.clock.now()
-            trigger = self._telemetry if self.link.fileno() is not None else None
+            trigger = self._telemetry if c.tick_on_telemetry and self.link.fileno() is not None else None
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self.loop_runner.run(self._tick, stop, trigger=trigger, arm=self._watch_telemetry))
                 tg.create_task(self._action_worker(stop))

@@ -86,6 +86,8 @@ class CompanionConfig:
     time_scale: float = 1.0
     mesh_loss_pct: float = 0.0  # [sim] test-only: drop this share of our outgoing mesh states/status
     mesh_latency_ms: float = 0.0  # [sim] test-only: deliver them this much later (simulated ms)
+    #: [control] tick when new position telemetry arrives instead of on a fixed grid (companion.node.loop)
+    tick_on_telemetry: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -184,8 +186,10 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         av.done()
 
     gains = ControlGains()
+    tick_on_telemetry = False
     cf = top.sub("control")
     if cf is not None:
+        tick_on_telemetry = _bool(cf, "tick_on_telemetry", False)
         gains = ControlGains(
             rho=cf.number("rho", gains.rho, positive=True),
             view_angle_gain_per_s=cf.number("view_angle_gain", gains.view_angle_gain_per_s, positive=True),
@@ -255,7 +259,7 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         limits=limits, avoidance=avoidance, gains=gains, free=frozenset(free_raw), camera=camera,
         focal_range_mm=focal_range, flight=flight, keep_footprints_inside=keep_inside, record_path=record_path,
         log_level=log_level, log_format=log_format, time_scale=time_scale, mesh_loss_pct=mesh_loss,
-        mesh_latency_ms=mesh_latency,
+        mesh_latency_ms=mesh_latency, tick_on_telemetry=tick_on_telemetry,
     )
 
 

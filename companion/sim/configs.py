@@ -49,6 +49,13 @@ def to_toml(doc: Mapping[str, Mapping[str, Any]]) -> str:
 #: tolerates 5 Hz neighbour updates (docs/mesh.md)
 LARGE_SWARM = 16
 LARGE_SWARM_STATE_RATE_HZ = 5.0
+#: ... and reach the companions in batches (``mesh.batches``) forwarded by the router at this rate
+#: (simulated Hz): one Zenoh delivery per batch instead of one per state
+LARGE_SWARM_BATCH_HZ = 10.0
+
+
+def large_swarm(scenario: Scenario) -> bool:
+    return len(scenario.drones) > LARGE_SWARM
 
 
 def companion_config(
@@ -66,7 +73,8 @@ def companion_config(
         "vehicle": {"connection": connection, "target_system": None, "connect_timeout_s": 30.0},
         "mesh": {"swarm": swarm, "mode": "client", "connect": [mesh_endpoint], "lease_ms": 2000,
                  "operator_public_key": str(operator_pub),
-                 "state_rate_hz": LARGE_SWARM_STATE_RATE_HZ if len(scenario.drones) > LARGE_SWARM else None},
+                 "state_rate_hz": LARGE_SWARM_STATE_RATE_HZ if large_swarm(scenario) else None,
+                 "state_batches": True if large_swarm(scenario) else None},
         "geofence": {"polygon": [[round(x, 3), round(y, 3)] for x, y in list(fence.exterior.coords)[:-1]]},
         "limits": {
             "max_speed_m_s": lim.max_speed_m_s, "max_climb_m_s": lim.max_climb_m_s,

@@ -31,7 +31,13 @@ from typing import Any
 
 from companion.coverage.density_files import load_density_file
 from companion.coverage.scenario import Scenario, resolve_scenario_path
-from companion.sim.configs import DEFAULT_ORIGIN, companion_config, write_companion_config
+from companion.sim.configs import (
+    DEFAULT_ORIGIN,
+    LARGE_SWARM_BATCH_HZ,
+    companion_config,
+    large_swarm,
+    write_companion_config,
+)
 from companion.sim.monitor import Monitor
 from companion.sim.procs import Child, ProcessError, python_argv, stop_all
 
@@ -152,6 +158,8 @@ class Swarm:
 
     def _start_router(self) -> None:
         argv = python_argv("-m", "mesh.router", "--listen", self.o.mesh_listen, "--lease-ms", "2000")
+        if large_swarm(self.scenario):
+            argv += ["--swarm", SWARM, "--batch-states-hz", f"{LARGE_SWARM_BATCH_HZ * self.o.speed:g}"]
         child = Child("mesh.router", argv, self.o.run_dir / "logs" / "router.log", self._env(), stdout_pipe=True)
         self.children.append(child)
         child.wait_ready("READY", 30.0)

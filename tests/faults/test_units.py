@@ -39,6 +39,8 @@ class FakeLink:
         self.commands: list[tuple[float, float, float, float]] = []
         self.streamer = SimpleNamespace(max_gap_s=0.05)
         self.autopilot = SimpleNamespace(hold_mode="AUTO_LOITER")
+        self.position_updates = 0
+        self.sent_now = 0  # commands the tick sent at once (send_now) rather than left to the streamer
 
     def state(self) -> SimpleNamespace:
         return SimpleNamespace(**self.values, position_time_s=time.monotonic() - self.position_age_s)
@@ -52,8 +54,10 @@ class FakeLink:
     def drain(self) -> None:
         pass
 
-    def set_velocity(self, vx: float, vy: float, vz: float, yaw_rate: float, validity_s: float = 0.5) -> None:
+    def set_velocity(self, vx: float, vy: float, vz: float, yaw_rate: float, validity_s: float = 0.5,
+                     send_now: bool = False) -> None:
         self.commands.append((vx, vy, vz, yaw_rate))
+        self.sent_now += int(send_now)
 
 
 class FakeNode:
@@ -69,6 +73,9 @@ class FakeNode:
 
     def now(self) -> float:
         return 0.0
+
+    def drain_states(self) -> int:
+        return 0
 
 
 def _app(tmp_path: Path, link: FakeLink) -> CompanionApp:
@@ -94,6 +101,7 @@ def test_good_telemetry_is_acted_on(tmp_path: Path) -> None:  # the positive con
     app._tick(100.1, 0.1)
     assert app.node.published == 1
     assert math.hypot(*link.commands[-1][:2]) > 0.1
+    assert link.sent_now == len(link.commands) == 1  # sent by the tick itself, not left to the streamer
 
 
 @pytest.mark.parametrize(("field", "value", "reason"), [

@@ -136,3 +136,13 @@ def test_command_rules() -> None:
 def test_stagger_altitudes_differ_per_rank() -> None:
     alts = [stagger_altitude_m(20.0, 5.0, r) for r in range(4)]
     assert alts == [20.0, 25.0, 30.0, 35.0]
+
+
+def test_tick_on_telemetry_is_off_unless_configured() -> None:
+    from companion.node.config import parse_config
+    from tests.node.helpers import good_config
+
+    assert not parse_config(good_config(), "d.toml").tick_on_telemetry
+    on = good_config()
+    on["control"] = {"tick_on_telemetry": True}
+    assert parse_config(on, "d.toml").tick_on_telemetry
