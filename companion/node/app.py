@@ -112,7 +112,7 @@ class CompanionApp:
         c, v, k = self.config, self.config.vehicle, self.config.time_scale
         link_cfg = LinkConfig(
             connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
-            setpoint_rate_hz=v.setpoint_rate_hz * k, signing_key_path=v.signing_key,
+            setpoint_rate_hz=v.setpoint_rate_hz * k, time_scale=k, signing_key_path=v.signing_key,
             heartbeat_timeout_s=max(1.0, 3.0 / k),
             # the tick drains the socket itself; the reader steps in only when a tick is half a period late
             poll_interval_s=1.5 / (c.gains.rate_hz * k),

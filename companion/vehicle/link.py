@@ -92,7 +92,8 @@ class LinkConfig:
     source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER
     autopilot_component: int = MAV_COMP_ID_AUTOPILOT1
     stream_rates_hz: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_STREAM_RATES_HZ))
-    setpoint_rate_hz: float = 20.0
+    setpoint_rate_hz: float = 20.0  # of wall time
+    time_scale: float = 1.0  # the vehicle's clock runs this much faster than the wall (a simulation's --speed)
     heartbeat_timeout_s: float = 3.0  # MAVSDK declares a system lost after 3 s
     health_timeout_s: float | None = 3.0  # heartbeats stop this long after the last report_healthy()
     signing_key_path: str | None = None
@@ -117,7 +118,8 @@ class VehicleLink:
         self.commands = CommandSender(
             self._send_command_long, self.waiters, config.command_tries, config.command_retry_s
         )
-        self.streamer = SetpointStreamer(self._send_position_target, config.setpoint_rate_hz)
+        self.streamer = SetpointStreamer(self._send_position_target, config.setpoint_rate_hz,
+                                         time_scale=config.time_scale)
         self.home_amsl_m: float | None = None
         self.takeover: str | None = None  # mode the vehicle was switched to by someone else
         self.on_control_lost: list[Callable[[str], None]] = []

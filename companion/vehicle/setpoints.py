@@ -107,9 +107,12 @@ class SetpointStreamer:
     Thread-safe: ``set_velocity`` and ``send_now`` may be called from any thread or the event loop.
     """
 
-    def __init__(self, send: SendVelocity, rate_hz: float = 20.0, clock: Callable[[], float] = time.monotonic):
-        if rate_hz < MIN_RATE_HZ:
-            raise ValueError(f"setpoint rate must be >= {MIN_RATE_HZ} Hz (PX4 offboard / ArduPilot guided)")
+    def __init__(self, send: SendVelocity, rate_hz: float = 20.0, clock: Callable[[], float] = time.monotonic,
+                 time_scale: float = 1.0):
+        # the vehicle's own timeouts run on its clock: in a simulation at time_scale K, rate_hz wall = rate / K
+        if not rate_hz / time_scale >= MIN_RATE_HZ:
+            raise ValueError(f"setpoint rate must be >= {MIN_RATE_HZ} Hz of the vehicle's time "
+                             "(PX4 offboard / ArduPilot guided)")
         self._send = send
         self.period_s = 1.0 / rate_hz
         self._clock = clock

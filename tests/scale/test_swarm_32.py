@@ -17,8 +17,7 @@ import pytest
 
 from tests.e2e.conftest import free_tcp_port, free_udp_block
 
-# Deselected by default (pyproject addopts): at 32 drones on 2 cores a companion still misses the 0.5 s
-# setpoint-gap bound about one run in three (issue 9 is open). Run it with `pytest -m scale`.
+# Part of the default run (and so of CI) since issue 9 cut the companion's cost; `pytest -m scale` runs it alone.
 pytestmark = [pytest.mark.integration, pytest.mark.scale]
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -41,6 +41,10 @@ def test_invalid_commands_refused() -> None:
         VelocityCommand(0, 0, 0, 0, 0.0, 0.0)
     with pytest.raises(ValueError):
         SetpointStreamer(lambda f: None, rate_hz=4.0)
+    # a simulation at half speed: 3.5 Hz of wall time is 7 Hz of the vehicle's own clock
+    SetpointStreamer(lambda f: None, rate_hz=3.5, time_scale=0.5)
+    with pytest.raises(ValueError):
+        SetpointStreamer(lambda f: None, rate_hz=3.5, time_scale=1.0)
 
 
 def test_streamer_ticks_send_current_then_zero() -> None:
