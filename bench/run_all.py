@@ -72,11 +72,11 @@ def tick(quick: bool) -> str:
         f"| {r['compute_ms_max']} ms | {r['ticks']} |\n"
         f"| the same, CPU time of the thread (not inflated by other processes) | {r['compute_cpu_ms_median']} ms "
         f"| {r['compute_cpu_ms_p99']} ms | | {r['ticks']} |\n"
-        f"| telemetry on the socket → setpoint on the wire (tick triggered by the position, the companion's loop) "
+        f"| telemetry on the socket → setpoint on the wire, loop triggered by the position (tick_on_telemetry) "
         f"| {r.get('latency_ms_median', '–')} ms | {r.get('latency_ms_p99', '–')} ms | "
         f"| {r.get('latency_samples', 0)} |\n"
-        f"| old fixed 10 Hz grid: telemetry *decoded* → setpoint on the wire (the position also waited 0–100 ms "
-        f"in the socket) | {g.get('latency_ms_median', '–')} ms | {g.get('latency_ms_p99', '–')} ms | "
+        f"| fixed 10 Hz grid (the default loop): telemetry *decoded* → setpoint on the wire (the position also "
+        f"waited 0–100 ms in the socket) | {g.get('latency_ms_median', '–')} ms | {g.get('latency_ms_p99', '–')} ms | "
         f"| {g.get('latency_samples', 0)} |\n")
 
 

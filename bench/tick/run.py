@@ -7,14 +7,15 @@ drone in the middle of the swarm bench's grid scenario (avoidance on, every angl
 neighbours as the mesh would hand them over, the own state moving a little every tick. Median and p99.
 
 Latency: an in-process vehicle model (``sitl_mock.Simulator``, one PX4 vehicle) and a ``VehicleLink``; a
-loop does what the companion's control loop does (``companion.node.loop``, triggered mode): from 3/4 of a
+loop does what the companion's control loop does with ``control.tick_on_telemetry`` (``companion.node.loop``,
+triggered mode): from 3/4 of a
 period after the previous tick it waits for the socket to become readable, drains it, and ticks as soon
 as a new GLOBAL_POSITION_INT has been decoded — ``link.state()``, the compute above, then
 ``link.set_velocity(..., send_now=True)``. Latency = the time the SET_POSITION_TARGET_LOCAL_NED carrying
 that tick's command went out − the time the socket became readable with the position in it (so it
-includes decoding, the compute and the send; not the kernel's own µs). ``--grid`` measures the previous
-design instead (ticks on a fixed 10 Hz grid, the socket drained by the tick): the position then also
-waits in the socket for up to a period.
+includes decoding, the compute and the send; not the kernel's own µs). ``--grid`` measures the default loop
+instead (ticks on a fixed 10 Hz grid, the socket drained by the tick, the setpoint sent by the tick): the
+position then also waits in the socket for up to a period, which this figure does not include.
 """
 
 from __future__ import annotations

@@ -25,8 +25,9 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Awaitable
 from dataclasses import replace
-from typing import Any
+from typing import Any, TypeVar
 
 from companion.coverage.camera import CameraSpec
 from companion.coverage.view_angle import AngleReference
@@ -38,6 +39,7 @@ from companion.node.tick import ControlCore, MapRefused, ReadBack, mesh_to_contr
 from companion.record.format import RecordWriter
 
 log = logging.getLogger("companion")
+T = TypeVar("T")
 
 #: the autopilot parameters after which it stops flying a dead companion's last setpoint (s)
 SETPOINT_LOSS_PARAMS = ("COM_OF_LOSS_T", "GUID_TIMEOUT")
@@ -480,10 +482,10 @@ class CompanionApp:
     # ------------------------------------------------------------------ workers
     async def _action_worker(self, stop: asyncio.Event) -> None:
         while not stop.is_set():
-            try:
-                action, arg = await asyncio.wait_for(self._actions.get(), timeout=0.2)
-            except TimeoutError:
-                continue
+            item = await _next_or_stop(self._actions.get(), stop)
+            if item is None:
+                return
+            action, arg = item
             self._busy = True
             try:
                 await self._do(action, arg)
@@ -569,10 +571,8 @@ class CompanionApp:
 
     async def _zoom_worker(self, stop: asyncio.Event) -> None:
         while not stop.is_set():
-            try:
-                await asyncio.wait_for(self._zoom_event.wait(), timeout=0.2)
-            except TimeoutError:
-                continue
+            if await _next_or_stop(self._zoom_event.wait(), stop) is None:
+                return
             self._zoom_event.clear()
             target = self._zoom_target
             if target is None or self.camera_client is None:
@@ -631,6 +631,21 @@ class CompanionApp:
     @property
     def in_control_state(self) -> bool:
         return self.state in IN_CONTROL
+
+
+async def _next_or_stop(aw: Awaitable[T], stop: asyncio.Event) -> T | None:
+    """``aw``'s result, or None once ``stop`` is set first (``aw`` is then cancelled). Idle workers wait
+    here without waking the loop on a timeout."""
+    task = asyncio.ensure_future(aw)
+    stopper = asyncio.ensure_future(stop.wait())
+    try:
+        await asyncio.wait((task, stopper), return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        stopper.cancel()
+    if task.done() and not task.cancelled() and task.exception() is None:
+        return task.result()
+    task.cancel()
+    return None
 
 
 def _mesh_camera(spec: CameraSpec) -> Any:
