@@ -1,6 +1,6 @@
 """Benchmark: one drone's cost share + gradient against the number of overlapping neighbours.
 
-    python bench/gradient/run.py [--repeats 200] [--markdown]
+    python bench/gradient/run.py [--repeats 200]
 
 Prints, for 0, 1, 2, 4, 6 and 8 overlapping neighbours (and each quadrature setting), the median and p90 time
 of ``CoverageProblem.drone_terms`` over many runs, the median CPU time of the calling thread (much less
