@@ -80,113 +80,6 @@ def _area(verts: list[tuple[float, float]] | tuple[tuple[float, float], ...]) ->
     return 0.5 * total
 
 
-def cell_area(cell: ConvexCell) -> float:
-    """Area in m²."""
-    return _area(cell.vertices)
-
-
-def split_by_line(
-    cell: ConvexCell, a: tuple[float, float], b: float, label: int, s: list[float] | None = None
-) -> tuple[ConvexCell | None, ConvexCell | None]:
-    """(the part with a·q ≤ b, the part with a·q ≥ b) in one pass: ``clip`` with (a, b) and with (−a, −b).
-
-    ``s`` may give a·v − b at the vertices when the caller has it already.
-    """
-    verts, labels = cell.vertices, cell.labels
-    if s is None:
-        ax, ay = a
-        s = [ax * x + ay * y - b for x, y in verts]
-    if max(s) <= 0.0:
-        return cell, None
-    if min(s) >= 0.0:
-        return None, cell
-    in_v: list[tuple[float, float]] = []
-    in_l: list[int] = []
-    out_v: list[tuple[float, float]] = []
-    out_l: list[int] = []
-    n = len(verts)
-    for j in range(n):
-        k = j + 1 if j + 1 < n else 0
-        sp, sq = s[j], s[k]
-        vj, lj = verts[j], labels[j]
-        cross: tuple[float, float] | None = None
-        if (sp <= 0.0 < sq) or (sq <= 0.0 < sp) or (sp >= 0.0 > sq) or (sq >= 0.0 > sp):
-            t = sp / (sp - sq)
-            qx, qy = verts[k]
-            cross = (vj[0] + t * (qx - vj[0]), vj[1] + t * (qy - vj[1]))
-        # the same vertices and labels as clip(cell, a, b, label) and clip(cell, -a, -b, label)
-        if sp <= 0.0:
-            in_v.append(vj)
-            in_l.append(lj)
-            if sq > 0.0:
-                in_v.append(cross)  # type: ignore[arg-type]
-                in_l.append(label)
-        elif sq <= 0.0:
-            in_v.append(cross)  # type: ignore[arg-type]
-            in_l.append(lj)
-        if sp >= 0.0:
-            out_v.append(vj)
-            out_l.append(lj)
-            if sq < 0.0:
-                out_v.append(cross)  # type: ignore[arg-type]
-                out_l.append(label)
-        elif sq >= 0.0:
-            out_v.append(cross)  # type: ignore[arg-type]
-            out_l.append(lj)
-    inside = ConvexCell(tuple(in_v), tuple(in_l)) if len(in_v) >= 3 and _area(in_v) >= _AREA_EPS else None
-    outside = ConvexCell(tuple(out_v), tuple(out_l)) if len(out_v) >= 3 and _area(out_v) >= _AREA_EPS else None
-    return inside, outside
-
-
-def _cutting(
-    cell: ConvexCell, halfplanes: list[tuple[tuple[float, float], float, int]]
-) -> list[tuple[tuple[tuple[float, float], float, int], list[float]]] | None:
-    """The half-planes whose line crosses ``cell`` with their vertex values; None if the cell lies wholly
-    outside one of them."""
-    cutting = []
-    verts = cell.vertices
-    for halfplane in halfplanes:
-        (ax, ay), b, _ = halfplane
-        s = [ax * x + ay * y - b for x, y in verts]
-        if min(s) >= 0.0:
-            return None  # wholly outside one half-plane: the common case for far cells
-        if max(s) > 0.0:
-            cutting.append((halfplane, s))
-    return cutting
-
-
-def clip_convex(cell: ConvexCell, halfplanes: list[tuple[tuple[float, float], float, int]]) -> ConvexCell | None:
-    """The part of ``cell`` inside the convex set ∩{a·q ≤ b} (None if empty)."""
-    cutting = _cutting(cell, halfplanes)
-    if cutting is None:
-        return None
-    rest: ConvexCell | None = cell
-    for index, ((a, b, label), s) in enumerate(cutting):
-        if rest is None:
-            break
-        rest = clip(rest, a, b, label) if index else split_by_line(rest, a, b, label, s)[0]
-    return rest
-
-
-def split_by_convex(
-    cell: ConvexCell, halfplanes: list[tuple[tuple[float, float], float, int]]
-) -> tuple[ConvexCell | None, list[ConvexCell]]:
-    """Split ``cell`` into its part inside the convex set ∩{a·q ≤ b} and convex parts outside it."""
-    cutting = _cutting(cell, halfplanes)
-    if cutting is None:
-        return None, [cell]
-    outside: list[ConvexCell] = []
-    rest: ConvexCell | None = cell
-    for index, ((a, b, label), s) in enumerate(cutting):
-        if rest is None:
-            break
-        # the first cut is on the cell itself: its vertex values are known
-        rest, out_part = split_by_line(rest, a, b, label, None if index else s)
-        if out_part is not None:
-            outside.append(out_part)
-    return rest, outside
-
-
 #: A cell in the form the cost's hot path uses: (vertices, labels, density piece index, camera bit mask), the
 #: vertices and labels as in ConvexCell, as lists (a frozen dataclass per intermediate cell costs ≈ 1 µs).
 RawCell = tuple[list[tuple[float, float]], list[int], int, int]
@@ -196,7 +89,8 @@ HalfPlane = tuple[tuple[float, float], float, int]
 def clip_convex_raw(
     verts: list[tuple[float, float]], labels: list[int], halfplanes: list[HalfPlane]
 ) -> tuple[list[tuple[float, float]], list[int]] | None:
-    """``clip_convex`` on bare vertex and label lists: the same vertices and labels, or None."""
+    """The part of the cell inside the convex set ∩{a·q ≤ b}: the same vertices and labels as clipping it by
+    each crossing half-plane in turn with ``clip``, or None if empty."""
     cutting = []
     for (ax, ay), b, label in halfplanes:
         s = [ax * x + ay * y - b for x, y in verts]
@@ -237,9 +131,10 @@ def clip_convex_raw(
 
 
 def split_cells(cells: list[RawCell], halfplanes: list[HalfPlane], bit: int) -> list[RawCell]:
-    """Every cell split by one more camera's convex set ∩{a·q ≤ b}: ``split_by_convex`` on each, in one
-    function (no per-cut calls or dataclasses), the inside part first with ``bit`` added to its mask, then
-    the outside parts. The same vertices, labels and order as ``split_by_convex``."""
+    """Every cell split by one more camera's convex set ∩{a·q ≤ b}, in one function (no per-cut calls or
+    dataclasses): the inside part first with ``bit`` added to its mask, then the outside parts, one per
+    crossing half-plane in turn. (``tests/coverage/reference_geometry.py`` keeps the cut-by-cut version it
+    is tested against.)"""
     result: list[RawCell] = []
     append = result.append
     for cell in cells:

@@ -80,12 +80,7 @@ class FixedRateLoop:
             result = tick(now, dt)
             if result is not None:
                 await result
-            st = self.stats
-            st.ticks += 1
-            st.started_s = now if st.started_s is None else st.started_s
-            st.last_s = now
-            if st.ticks > 1:
-                st.max_interval_s = max(st.max_interval_s, dt)
+            st = self._count(now, dt)
             next_t += self.period_s
             after = self.clock.now()
             if after > next_t:  # overran: skip to the next grid point ahead instead of bursting
@@ -119,13 +114,17 @@ class FixedRateLoop:
             result = tick(now, dt)
             if result is not None:
                 await result
-            st = self.stats
-            st.ticks += 1
-            st.started_s = now if st.started_s is None else st.started_s
-            st.last_s = now
-            if st.ticks > 1:
-                st.max_interval_s = max(st.max_interval_s, dt)
-            st.overruns += int(late)
+            self._count(now, dt).overruns += int(late)
+
+    def _count(self, now: float, dt: float) -> LoopStats:
+        """Book one tick that started at ``now``, ``dt`` after the previous one."""
+        st = self.stats
+        st.ticks += 1
+        st.started_s = now if st.started_s is None else st.started_s
+        st.last_s = now
+        if st.ticks > 1:
+            st.max_interval_s = max(st.max_interval_s, dt)
+        return st
 
     async def _wait(self, trigger: asyncio.Event, timeout_s: float) -> bool:
         """Until ``trigger`` is set (True) or ``timeout_s`` of the clock has passed (False)."""

@@ -31,15 +31,14 @@ from companion.coverage.geometry import (
     FIXED_EDGE,
     ConvexCell,
     cell_from_polygon,
-    clip_convex,
     clip_convex_raw,
     fan_triangles,
-    split_by_convex,
     split_cells,
 )
 from companion.coverage.quadrature import segments_points, triangles_points
 
 from .conftest import PAPER_DENSITY
+from .reference_geometry import clip_convex, split_by_convex
 
 SQUARE = box(-60, -60, 60, 60)
 L_SHAPE = Polygon([(-60, -60), (60, -60), (60, 0), (0, 0), (0, 60), (-60, 60)])
