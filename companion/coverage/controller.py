@@ -194,11 +194,21 @@ def _overlapping(
 
 
 def controller_step(
-    own_state: CameraState, neighbours: Sequence[Neighbour], config: ControllerConfig, dt_s: float
+    own_state: CameraState, neighbours: Sequence[Neighbour], config: ControllerConfig, dt_s: float,
+    command_horizon_s: float | None = None,
 ) -> Command:
-    """The command for one tick of length ``dt_s`` (s). Pure: same inputs, same command."""
+    """The command for one tick of length ``dt_s`` (s). Pure: same inputs, same command.
+
+    ``command_horizon_s`` (s, default ``dt_s``) is how long this command may stand before the next one
+    replaces it, counted from the moment ``own_state`` was measured. The geofence and the separation
+    barrier keep their bounds over it (plus the response time), so a caller whose ticks run late or whose
+    telemetry is old passes a longer one and gets a more cautious command.
+    """
     if not dt_s > 0:
         raise ValueError(f"dt must be positive, got {dt_s!r}")
+    horizon_s = dt_s if command_horizon_s is None else max(command_horizon_s, dt_s)
+    if not math.isfinite(horizon_s):
+        raise ValueError(f"the command horizon must be finite, got {command_horizon_s!r}")
     problem, limits, gains = config.problem, config.limits, config.gains
     own_camera = Camera(config.camera, own_state)
     own_fp = problem.footprint(own_camera)
@@ -264,7 +274,7 @@ def controller_step(
         rates = _keep_inside(rates, outside, outside_grad, h, dt_s, limits, active)
 
     fence = config.fence()
-    horizon = dt_s + gains.response_time_s
+    horizon = horizon_s + gains.response_time_s
     rates[0:2], fenced = limit_to_geofence(chi[0:2], rates[0:2], fence, horizon)
     if fenced:
         active.add("geofence")
@@ -275,7 +285,7 @@ def controller_step(
             for n in neighbours
         ]
         v, barred = apply_barrier(
-            rates[0:3], own_state.position, positions, config.avoidance.r_m, _kind(config.avoidance), dt_s,
+            rates[0:3], own_state.position, positions, config.avoidance.r_m, _kind(config.avoidance), horizon_s,
             gains.response_time_s,
         )
         if barred:

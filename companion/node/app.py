@@ -78,6 +78,7 @@ class CompanionApp:
         self._grad_norm = 0.0
         self._aloop: asyncio.AbstractEventLoop | None = None
         self._last_outage_t: float | None = None  # clock time of the last tick that saw an outage
+        self._position_age_s = 0.0  # (vehicle) s: how old the position of the last read-back was
         self._failsafe_mode: str | None = None  # the autopilot held us after an outage: take control back
         self._lossy: list[Any] = []
         self._telemetry = asyncio.Event()  # new position telemetry: the control loop ticks on it
@@ -292,6 +293,7 @@ class CompanionApp:
         if st.x_m is None or st.position_time_s is None:
             return None, "no position"
         age = (time.monotonic() - st.position_time_s) * self.config.time_scale
+        self._position_age_s = max(age, 0.0)
         heading = st.heading_rad if st.heading_rad is not None else 0.0
         yaw, pan, tilt = heading, 0.0, 0.0
         if self.gimbal is not None:
@@ -371,7 +373,10 @@ class CompanionApp:
             for n in node.neighbours.avoidance_neighbours((rb.x_m, rb.y_m, rb.z_m), av.R_m, hlc, av.distance):
                 if n.drone_id not in ids:
                     nbrs.append(mesh_to_controller_neighbour(n, False))
-        out = core.step(rb, nbrs, dt)
+        # the command stands until the next tick, which on a loaded machine may come as late as the recent
+        # worst, and it acts on a position already this old: the barrier and the fence plan over both
+        horizon = max(dt, self.loop_runner.recent_max_interval_s) + self._position_age_s
+        out = core.step(rb, nbrs, dt, horizon)
         if out.newly_stuck:
             self._event("gimbal_stuck", f"{', '.join(out.newly_stuck)} not following commands: covering with "
                                         f"{', '.join(sorted(core.free))}")

@@ -3,7 +3,8 @@
 ``FixedRateLoop(clock, rate_hz).run(tick, stop)`` calls ``tick(now, dt)`` at ``k × period`` for k = 1, 2, ...
 (``dt`` is the time since the previous tick, so a late tick integrates the real interval). A tick that
 ends after the next grid point counts as an *overrun*; the loop then skips the missed grid points instead
-of running them back to back. ``stats`` gives the achieved rate and the overruns.
+of running them back to back. ``stats`` gives the achieved rate and the overruns;
+``recent_max_interval_s`` the longest recent interval (the companion's barrier plans over it).
 
 With ``trigger`` (an ``asyncio.Event``, e.g. set when new position telemetry arrives) the loop ticks when
 it is set instead of on a grid: never sooner than ``EARLIEST`` of a period after the previous tick, and at
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
@@ -46,6 +48,8 @@ class LoopStats:
 EARLIEST = 0.75
 #: ... and runs untriggered after this many periods
 LATEST = 1.5
+#: ``recent_max_interval_s`` looks back this many ticks (2 s at 10 Hz)
+RECENT_TICKS = 20
 
 
 class FixedRateLoop:
@@ -57,6 +61,7 @@ class FixedRateLoop:
         self.clock = clock
         self.period_s = 1.0 / rate_hz
         self.stats = LoopStats()
+        self._recent: deque[float] = deque(maxlen=RECENT_TICKS)
 
     async def run(
         self, tick: Callable[[float, float], Awaitable[None] | None], stop: asyncio.Event,
@@ -124,7 +129,14 @@ class FixedRateLoop:
         st.last_s = now
         if st.ticks > 1:
             st.max_interval_s = max(st.max_interval_s, dt)
+            self._recent.append(dt)
         return st
+
+    @property
+    def recent_max_interval_s(self) -> float:
+        """The longest of the last RECENT_TICKS intervals between ticks (clock s; 0 before two ticks): what
+        the next interval may be on a loaded machine, where a command can stand longer than a period."""
+        return max(self._recent, default=0.0)
 
     async def _wait(self, trigger: asyncio.Event, timeout_s: float) -> bool:
         """Until ``trigger`` is set (True) or ``timeout_s`` of the clock has passed (False)."""

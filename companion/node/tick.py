@@ -248,8 +248,10 @@ class ControlCore:
         """Start integrating targets from the read-back (on taking control)."""
         self._targets = (rb.pan_rad, rb.tilt_rad, rb.focal_mm)
 
-    def step(self, rb: ReadBack, neighbours: Sequence[Neighbour], dt_s: float) -> TickOutput:
-        """One tick: the controller on the read-back, then pan/tilt/focal targets integrated from its rates."""
+    def step(self, rb: ReadBack, neighbours: Sequence[Neighbour], dt_s: float,
+             command_horizon_s: float | None = None) -> TickOutput:
+        """One tick: the controller on the read-back, then pan/tilt/focal targets integrated from its rates.
+        ``command_horizon_s``: how long the command may stand (see ``controller_step``)."""
         ctrl = self._controller
         if ctrl is None:
             raise RuntimeError("no operator map in force")
@@ -264,7 +266,7 @@ class ControlCore:
             ctrl = self._controller
             assert ctrl is not None
         state = rb.camera_state()
-        cmd = controller_step(state, neighbours, ctrl, dt_s)
+        cmd = controller_step(state, neighbours, ctrl, dt_s, command_horizon_s)
         lim = self.limits
         pan_t, tilt_t, f_t = self._targets
         lead_angle = lim.max_gimbal_rate_rad_s * TARGET_LEAD_S

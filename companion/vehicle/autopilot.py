@@ -14,7 +14,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar, Protocol
 
-from companion.vehicle.errors import ControlError, VehicleLinkError
+from companion.vehicle.errors import CommandError, ControlError, VehicleLinkError
 from companion.vehicle.failsafe import (
     ARDUPILOT_PARAMS,
     PX4_PARAMS,
@@ -138,6 +138,16 @@ class Autopilot(ABC):
         """Arm, climb to ``altitude_m`` above home, end in our mode with the stream running."""
 
 
+def _command_takeoff(link: ControlLink, params: Sequence[float], taking_off: Callable[[VehicleState], bool]) -> None:
+    """MAV_CMD_NAV_TAKEOFF. A refusal of a resend is taken as success when the vehicle is taking off:
+    the first copy was carried out and only its ACK was lost (the resend then meets a vehicle in the air)."""
+    try:
+        link.command(MAV_CMD_NAV_TAKEOFF, params)
+    except CommandError as e:
+        if not (e.resent and e.result is not None and link.wait_state(taking_off, 2.0) is not None):
+            raise
+
+
 def _wait_altitude(link: ControlLink, altitude_m: float, timeout_s: float) -> None:
     if link.wait_state(lambda s: s.z_m is not None and s.z_m >= altitude_m - 0.5, timeout_s) is None:
         raise ControlError(f"take-off did not reach {altitude_m:g} m within {timeout_s:g} s")
@@ -226,7 +236,8 @@ class Px4Autopilot(Autopilot):
         if not st.armed:
             self.arm(link)
         link.expect_mode_change()
-        link.command(MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + altitude_m))
+        _command_takeoff(link, (-1, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + altitude_m),
+                         lambda s: s.mode == "AUTO_TAKEOFF" or s.in_air)
         _wait_altitude(link, altitude_m, timeout_s)
         self.take_control(link)
 
@@ -289,7 +300,7 @@ class ArduPilotAutopilot(Autopilot):
             self.set_mode(link, "GUIDED")
         if not link.state().armed:
             self.arm(link)
-        link.command(MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, altitude_m))
+        _command_takeoff(link, (0, 0, 0, math.nan, 0, 0, altitude_m), lambda s: s.in_air)
         _wait_altitude(link, altitude_m, timeout_s)
         link.streamer.stop_moving()
         link.streamer.start()

@@ -4,7 +4,8 @@
 the COMMAND_ACK with that command id from the target system: up to ``tries`` sends (default 4) ``retry_s``
 (0.5 s) apart, the ``confirmation`` field counting the resends. IN_PROGRESS keeps waiting without resending.
 ACCEPTED returns the ACK; DENIED, UNSUPPORTED, TEMPORARILY_REJECTED, FAILED, ... raise ``CommandError``
-carrying the MAV_RESULT; no ACK at all raises ``CommandError`` with ``result=None``.
+carrying the MAV_RESULT (and ``resent`` when it answered a resend); no ACK at all raises ``CommandError``
+with ``result=None``.
 
 It is transport-agnostic: give it a ``send_command_long`` callable and feed every received message to
 ``MessageWaiters.dispatch`` (the vehicle link does both; tests use a fake). ``send`` blocks its thread; from
@@ -142,7 +143,7 @@ class CommandSender:
                         raise CommandError(command, MAV_RESULT_IN_PROGRESS, "still in progress at timeout")
                 if ack.result == MAV_RESULT_ACCEPTED:
                     return ack
-                raise CommandError(command, int(ack.result))
+                raise CommandError(command, int(ack.result), resent=attempt > 0)
             raise CommandError(command, None, f"{tries or self.tries} tries, {self.retry_s} s apart")
         finally:
             self._waiters.unregister(waiter)

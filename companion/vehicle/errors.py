@@ -33,11 +33,14 @@ class CommandError(VehicleLinkError):
     """A MAVLink command was refused or never acknowledged.
 
     ``result`` is the MAV_RESULT of the COMMAND_ACK, or ``None`` on timeout (no ACK after every retry).
+    ``resent`` is True when the refusal answered a resend: the first copy may have been carried out and
+    its ACK lost, so the refusal can be the vehicle saying "already doing that".
     """
 
-    def __init__(self, command: int, result: int | None, message: str = "") -> None:
+    def __init__(self, command: int, result: int | None, message: str = "", resent: bool = False) -> None:
         self.command = command
         self.result = result
+        self.resent = resent
         what = "timed out (no COMMAND_ACK)" if result is None else MAV_RESULT_NAMES.get(result, str(result))
         super().__init__(f"command {command}: {what}" + (f": {message}" if message else ""))
 

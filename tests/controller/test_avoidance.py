@@ -96,3 +96,37 @@ def test_without_the_barrier_one_discrete_step_jumps_across_r() -> None:
     assert np.linalg.norm(own + step - other) < R_SMALL
     v, _ = apply_barrier(step / 0.2, own, [NeighbourPosition(other)], R_SMALL, "3d", 0.2, 0.0)
     assert np.linalg.norm(own + v * 0.2 - other) > R_SMALL
+
+
+def _closest_approach_with_irregular_ticks(plan_over_recent_worst: bool, r: float = 30.0) -> float:
+    """Two drones head straight for each other at 8 m/s on fresh data; a loaded machine starves both
+    alike, so their ticks come 0.1, 0.1, then 0.6 s apart, over and over (and had been for a while before
+    they met: the first stall cannot be foreseen; the response time covers that). Each tick's barrier plans over
+    either the interval just ended (what the loop's dt says) or the longest of the last 20 intervals (what
+    the companion passes as the command horizon). Returns the closest horizontal approach (m)."""
+    pattern = (0.1, 0.1, 0.6)
+    p = [np.array([0.0, 0.0, 40.0]), np.array([r + 12.0, 0.0, 40.0])]
+    recent: list[float] = list(pattern)
+    closest = float("inf")
+    for k in range(60):
+        horizon = max(recent[-20:]) if plan_over_recent_worst else recent[-1]
+        vs = []
+        for i in (0, 1):
+            want = p[1 - i] - p[i]
+            want = 8.0 * want / np.linalg.norm(want)
+            v, _ = apply_barrier(want, p[i], [NeighbourPosition(p[1 - i], 0.0, 8.0)], r, "horizontal",
+                                 horizon, 0.0)
+            vs.append(v)
+        interval = pattern[k % 3]
+        for _ in range(round(interval / 0.05)):  # the commands stand for the whole interval
+            p = [p[0] + vs[0] * 0.05, p[1] + vs[1] * 0.05]
+            closest = min(closest, float(np.hypot(*(p[0] - p[1])[:2])))
+        recent.append(interval)
+    return closest
+
+
+def test_late_ticks_break_separation_unless_the_barrier_plans_over_the_recent_worst_interval() -> None:
+    """Why the companion passes ``max(dt, recent_max_interval_s) + position age`` as the command horizon
+    (saturated 32-drone sims came to 13 m of each other with r = 20 m when it passed dt)."""
+    assert _closest_approach_with_irregular_ticks(plan_over_recent_worst=False) < 30.0
+    assert _closest_approach_with_irregular_ticks(plan_over_recent_worst=True) > 30.0

@@ -73,3 +73,21 @@ def test_barrier_inside_the_controller_with_stale_neighbour() -> None:
     closing = -float(np.dot(cmd.velocity_enu_m_s[:2], unit))
     gap = 32.0 - cfg.limits.max_speed_m_s * 0.4 - 30.0
     assert closing * (0.1 + 0.4 + cfg.gains.response_time_s) <= max(gap, 0.0) / 2 + 1e-9
+
+
+@pytest.mark.parametrize("horizon_s", [0.6, 1.5])
+def test_a_longer_command_horizon_keeps_the_barrier_over_it(horizon_s: float) -> None:
+    """A tick that may stand longer than dt (late ticks, old telemetry) closes in more slowly: the bound
+    holds over the horizon, not over dt."""
+    av = Avoidance(30.0, 35.0, "horizontal")
+    cfg = config(free=frozenset({"x", "y"}), avoidance=av)
+    own, nbr = state(0, -10, 40), Neighbour(2, state(0, 22, 60), age_s=0.1)
+    unit = np.array([0.0, -1.0])
+    on_dt = -float(np.dot(controller_step(own, [nbr], cfg, 0.1).velocity_enu_m_s[:2], unit))
+    cmd = controller_step(own, [nbr], cfg, 0.1, command_horizon_s=horizon_s)
+    closing = -float(np.dot(cmd.velocity_enu_m_s[:2], unit))
+    gap = 32.0 - cfg.limits.max_speed_m_s * 0.1 - 30.0
+    assert 0 < closing < on_dt
+    assert closing * (horizon_s + 0.1 + cfg.gains.response_time_s) <= gap / 2 + 1e-9
+    with pytest.raises(ValueError, match="horizon"):
+        controller_step(own, [nbr], cfg, 0.1, command_horizon_s=float("inf"))

@@ -45,6 +45,26 @@ def test_an_overrun_skips_grid_points_instead_of_bursting() -> None:
     assert times[3] == pytest.approx(0.7)
 
 
+def test_recent_max_interval_remembers_a_slow_tick_for_twenty_ticks_then_forgets_it() -> None:
+    """What the companion's barrier plans over: one 0.4 s interval stays the recent worst for RECENT_TICKS
+    ticks, so the commands right after a stall are planned for another one."""
+    from companion.node.loop import RECENT_TICKS
+
+    clock = VirtualClock()
+    loop = FixedRateLoop(clock, 10.0)
+    seen: list[float] = []
+
+    def tick(now: float, dt: float) -> None:
+        seen.append(loop.recent_max_interval_s)  # as the tick sees it: the intervals before this one
+        if len(seen) == 3:
+            clock.advance(0.35)  # a starved tick: the next one comes 0.4 s after this one
+
+    asyncio.run(loop.run(tick, asyncio.Event(), max_ticks=4 + RECENT_TICKS + 2))
+    assert seen[:2] == [0.0, 0.0] and seen[2:4] == pytest.approx([0.1, 0.1])  # booked after each tick
+    assert seen[4:4 + RECENT_TICKS] == pytest.approx([0.4] * RECENT_TICKS)
+    assert seen[4 + RECENT_TICKS:] == pytest.approx([0.1, 0.1])
+
+
 def test_triggered_loop_ticks_on_the_trigger_but_never_faster_than_three_quarters_of_a_period() -> None:
     """Telemetry arriving during a tick (here: every tick sets the trigger) makes the next tick wait for
     EARLIEST of a period, not run back to back."""

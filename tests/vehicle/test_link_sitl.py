@@ -140,3 +140,15 @@ def test_signing_on_and_unsigned_sender_rejected(tmp_path: Path) -> None:
                 plain.set_message_interval("ATTITUDE", 10.0)
             assert err.value.timed_out
             assert plain.read_params(["GUID_TIMEOUT"], tries=1)["GUID_TIMEOUT"] is None
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("autopilot", FLAVOURS)
+def test_takeoff_whose_ack_is_lost_goes_on_when_the_resend_is_refused(autopilot: str) -> None:
+    """The first NAV_TAKEOFF is carried out and its ACK lost; the resend meets a vehicle already climbing
+    and is refused. The link sees the take-off happening and goes on (it used to give up on the ground)."""
+    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+        link.check_failsafe(override=True)
+        ctl.set_fault(0, drop_ack_for=22, drop_ack_count=1)
+        link.takeoff(3.0, timeout_s=30.0)
+        assert link.in_control and link.state().z_m is not None and link.state().z_m >= 2.5
