@@ -5,6 +5,9 @@ or ``{"id": 7, "ok": false, "error": "..."}``. One datagram each way. Operations
 
 - ``ping`` -> ``{"instances": N, "t": sim_time, "speed": K}``
 - ``truth`` (instance) -> the vehicle's true state (see docs/sitl.md)
+- ``truths`` (fields) -> every vehicle's true state at one simulated instant, in instance order, each with
+  only ``fields`` (all when left out; one datagram holds 64 vehicles of a dozen fields). Monitors use this:
+  32 ``truth`` requests to a loaded simulator span seconds, and distances between such samples are wrong
 - ``set_fault`` (instance, loss_pct, latency_ms, jitter_ms, blackout_s, gps_loss, gimbal_stuck,
   drop_ack_for, drop_ack_count) -> the fault state; keys left out are unchanged
 - ``clear_faults`` (instance)
@@ -19,12 +22,17 @@ import asyncio
 import itertools
 import json
 import socket
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from . import modes as M
 
 if TYPE_CHECKING:
     from .simulator import Simulator
+
+
+#: the largest reply sent (one UDP datagram on loopback)
+MAX_REPLY_BYTES = 65000
 
 
 class ControlServer(asyncio.DatagramProtocol):
@@ -47,8 +55,12 @@ class ControlServer(asyncio.DatagramProtocol):
             reply = {"id": req_id, "ok": True, "result": self._dispatch(req)}
         except Exception as exc:  # every bad request gets an error reply, never a crash
             reply = {"id": req_id, "ok": False, "error": f"{type(exc).__name__}: {exc}"}
+        out = json.dumps(reply, default=str).encode()
+        if len(out) > MAX_REPLY_BYTES:
+            out = json.dumps({"id": req_id, "ok": False, "error": f"reply of {len(out)} bytes is over one datagram "
+                                                                  "(ask ``truths`` for fewer fields)"}).encode()
         if self.transport is not None:
-            self.transport.sendto(json.dumps(reply, default=str).encode(), addr)
+            self.transport.sendto(out, addr)
 
     def _vehicle(self, req: dict[str, Any]) -> Any:
         i = int(req.get("instance", 0))
@@ -69,6 +81,15 @@ class ControlServer(asyncio.DatagramProtocol):
                     "lateness_p99_s": lat[min(len(lat) - 1, int(0.99 * len(lat)))],
                     "lateness_max_s": lat[-1], "step_cost_mean_s": sum(cost) / len(cost),
                     "sent": [{str(k): n for k, n in v.sent.items()} for v in self.sim.vehicles]}
+        if op == "truths":
+            fields = req.get("fields")
+            if fields is not None and not (isinstance(fields, list) and all(isinstance(f, str) for f in fields)):
+                raise ValueError("fields must be a list of names")
+            out = []
+            for v in self.sim.vehicles:  # one callback of the loop that steps them: one instant
+                tr = v.truth()
+                out.append(tr if fields is None else {f: tr[f] for f in fields if f in tr})
+            return out
         v = self._vehicle(req)
         if op == "truth":
             return v.truth()
@@ -157,6 +178,10 @@ class ControlClient:
 
     def truth(self, instance: int = 0) -> dict[str, Any]:
         return self.request("truth", instance=instance)
+
+    def truths(self, fields: Sequence[str] | None = None) -> list[dict[str, Any]]:
+        """Every vehicle's truth at one simulated instant (only ``fields`` of each, if given)."""
+        return list(self.request("truths", **({} if fields is None else {"fields": list(fields)})))
 
     def set_fault(self, instance: int = 0, **faults: Any) -> dict[str, Any]:
         return self.request("set_fault", instance=instance, **faults)

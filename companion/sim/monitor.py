@@ -36,6 +36,11 @@ RATE_TOLERANCE = (0.1, 0.5)
 YAW_RATE_TOLERANCE_RAD_S = 0.1
 
 
+#: the truth fields the monitor reads (``ControlClient.truths(MONITOR_TRUTH_FIELDS)``: one instant for all)
+MONITOR_TRUTH_FIELDS = ("t", "x", "y", "z", "vx", "vy", "vz", "yaw_rad", "gimbal_q_vehicle", "focal_mm", "landed",
+                        "behaviour", "setpoint_age_s", "max_setpoint_gap_s")
+
+
 def truth_state(truth: Mapping[str, Any]) -> CameraState:
     """The paper's state of one vehicle from its truth record (gimbal q is in the vehicle frame)."""
     heading = float(truth["yaw_rad"])

@@ -1,11 +1,13 @@
 """Child processes of ``ptzcov sim``: started with exec (never fork after a Zenoh session), waited for by
-their READY line, and stopped by pid (SIGTERM, then SIGKILL after a grace period)."""
+their READY line, and stopped by pid (SIGTERM, then SIGKILL after a grace period). Each is the leader of
+its own process group in the sim's session; companions may be niced (``Child(..., nice=N)``)."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import selectors
+import shutil
 import signal
 import socket
 import subprocess
@@ -24,15 +26,24 @@ class Child:
     """One started process: ``argv``, its log file, and its pid."""
 
     def __init__(self, name: str, argv: Sequence[str], log_path: Path, env: dict[str, str] | None = None,
-                 stdout_pipe: bool = False) -> None:
+                 stdout_pipe: bool = False, nice: int = 0) -> None:
+        """``nice`` > 0 lowers the child's CPU priority (through ``nice(1)``, which execs: the pid stays the
+        child's; every thread it starts inherits it)."""
         self.name = name
         self.argv = list(argv)
+        nice_cmd = shutil.which("nice") if nice > 0 else None
+        if nice_cmd is not None:
+            self.argv = [nice_cmd, "-n", str(nice), *self.argv]
         self.log_path = log_path
         log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log: IO[bytes] = log_path.open("wb")
         self.proc = subprocess.Popen(
             self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE if stdout_pipe else self._log,
-            stderr=self._log, env={**os.environ, **(env or {})}, start_new_session=True,
+            stderr=self._log, env={**os.environ, **(env or {})},
+            # its own process group (a terminal's Ctrl-C reaches only the sim, which stops its children by
+            # pid) but our session: Linux's autogroup scheduler shares the CPU equally between sessions, so
+            # children in sessions of their own would make ``nice`` meaningless between them
+            process_group=0,
         )
 
     @property

@@ -38,8 +38,15 @@ from companion.sim.configs import (
     large_swarm,
     write_companion_config,
 )
-from companion.sim.monitor import Monitor
+from companion.sim.monitor import MONITOR_TRUTH_FIELDS, Monitor
 from companion.sim.procs import Child, ProcessError, python_argv, stop_all
+
+#: The companions run at this nice level, the vehicle model, the router and the monitor at the caller's. On
+#: a saturated machine (32 drones on 2 cores) the simulated world must not starve: at equal priority the
+#: vehicle model got a 1/35 share, fell behind on its UDP input and flew setpoints seconds old (drones came
+#: to 3 m of each other with r = 20 m while their companions commanded zero). Real autopilots have their
+#: own processors; an overloaded companion should show up as slow ticks, not as a slow world.
+COMPANION_NICE = 10
 
 SWARM = "sim"
 
@@ -177,7 +184,7 @@ class Swarm:
             path = write_companion_config(o.run_dir / "config" / f"drone-{d.id}.toml", doc)
             argv = python_argv("-m", "companion.cli", "companion", "--config", str(path))
             self.children.append(Child(f"companion-{d.id}", argv, o.run_dir / "logs" / f"drone-{d.id}.log",
-                                       self._env()))
+                                       self._env(), nice=COMPANION_NICE))
 
     # ------------------------------------------------------------------ run
     def start(self) -> None:
@@ -302,7 +309,10 @@ class Swarm:
                 time.sleep(min(0.05, (next_sample - t) / o.speed))
                 continue
             next_sample = t + o.sample_period_s
-            truths = {d.id: cc.truth(k) for k, d in enumerate(self.scenario.drones)}
+            # all at one simulated instant: one request per drone spans seconds on a loaded machine, and
+            # distances between such samples are not separations
+            snapshot = cc.truths(MONITOR_TRUTH_FIELDS)
+            truths = {d.id: snapshot[k] for k, d in enumerate(self.scenario.drones)}
             with self._lock:
                 in_control = {i: d.mode in ("coverage", "paused") for i, d in self.drones.items()}
                 covering = all(d.mode == "coverage" for d in self.drones.values())

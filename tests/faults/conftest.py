@@ -73,7 +73,7 @@ class Tracer:
     def _run(self) -> None:
         while not self._stop.wait(0.1):
             try:
-                row = [{k: tr.get(k) for k in TRUTH_KEYS} for tr in (self._cc.truth(i) for i in range(self.n))]
+                row = [{k: tr.get(k) for k in TRUTH_KEYS} for tr in self._cc.truths(TRUTH_KEYS)[:self.n]]
             except Exception:  # the vehicle model is going away
                 continue
             with self._lock:

@@ -152,3 +152,21 @@ def test_gimbal_stuck_and_dropped_ack_and_pilot(sitl_factory: Callable[..., Sitl
         assert c.recv("HEARTBEAT", 3, lambda m: m.get_srcComponent() == 1 and m.custom_mode == PX4_POSCTL)
         with pytest.raises(ControlError):
             cc.pilot_mode(0, "NOT_A_MODE")
+
+
+@pytest.mark.timeout(60)
+def test_truths_of_every_vehicle_at_one_instant(sitl_factory: Callable[..., SitlProcess]) -> None:
+    """What the sim's monitor samples: one request, one simulated instant, only the fields asked for; a
+    reply too big for a datagram is a named error, not a silence."""
+    sp = sitl_factory(autopilot="px4", instances=48)
+    with ControlClient(sp.control_port) as cc:
+        rows = cc.truths(["t", "x", "y", "instance", "no_such_field"])
+        assert [r["instance"] for r in rows] == list(range(48))
+        ts = [r["t"] for r in rows]
+        assert max(ts) - min(ts) < 0.01  # one instant (between two physics steps: the clock reads on)
+        assert all(set(r) == {"t", "x", "y", "instance"} for r in rows)
+        assert rows[5]["x"] == cc.truth(5)["x"]  # on the ground: the same as the one-vehicle request
+        with pytest.raises(ControlError, match="over one datagram"):
+            cc.truths()  # 48 full records do not fit
+        with pytest.raises(ControlError, match="fields"):
+            cc.request("truths", fields="x")

@@ -1,0 +1,38 @@
+"""The sim's child processes: started by pid, niced on request, stopped."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from companion.sim.procs import Child, python_argv
+from companion.sim.swarm import COMPANION_NICE
+
+
+@pytest.mark.skipif(shutil.which("nice") is None, reason="no nice(1) on this system")
+def test_a_niced_child_keeps_its_pid_and_session_and_runs_at_the_lower_priority(tmp_path: Path) -> None:
+    """What ``ptzcov sim`` does to its companions, so that a saturated machine slows them, not the
+    vehicle model: the child and its threads run at our nice + COMPANION_NICE, in our session (Linux's
+    autogroup shares the CPU between sessions equally, whatever their nice) but its own process group."""
+    script = ("import os, threading, time\n"
+              "seen = []\n"
+              "t = threading.Thread(target=lambda: seen.append(os.nice(0))); t.start(); t.join()\n"
+              "print(os.getpid(), os.nice(0), seen[0], flush=True)\n"
+              "time.sleep(30)\n")
+    log = tmp_path / "niced.log"
+    child = Child("niced", python_argv("-c", script), log, nice=COMPANION_NICE)
+    try:
+        deadline = time.monotonic() + 20
+        while not log.read_text().strip() and time.monotonic() < deadline and child.alive():
+            time.sleep(0.05)
+        pid, main_nice, thread_nice = (int(v) for v in log.read_text().split())
+        assert pid == child.pid  # nice(1) execs: stopping by pid stops the companion itself
+        assert main_nice == thread_nice == min(os.nice(0) + COMPANION_NICE, 19)
+        assert os.getsid(pid) == os.getsid(0) and os.getpgid(pid) == pid
+    finally:
+        child.stop(grace_s=2.0)
+    assert not child.alive()
