@@ -162,6 +162,14 @@ class CoverageProblem:
         self._clip_box = cell_from_polygon(box(x0 - span, y0 - span, x1 + span, y1 + span))
         self.density_mass = self._mass_of_region()
         self._last_footprint: tuple[Camera, Polygon] | None = None
+        # a convex Q as half-planes a·q <= b: a footprint with every corner inside needs no overlay
+        self._region_halfplanes: list[tuple[float, float, float]] | None = None
+        if not region.interiors and abs(region.convex_hull.area - region.area) <= 1e-9 * max(region.area, 1.0):
+            ring = cell_from_polygon(region).vertices  # counter-clockwise
+            self._region_halfplanes = [
+                (qy - py, px - qx, (qy - py) * px + (px - qx) * py)
+                for (px, py), (qx, qy) in zip(ring, ring[1:] + ring[:1], strict=True)
+            ]
 
     # -- public ------------------------------------------------------------------------------------
     def footprint(self, camera: Camera) -> Polygon:
@@ -169,14 +177,26 @@ class CoverageProblem:
         last = self._last_footprint
         if last is not None and last[0] == camera:  # a tick asks twice: to publish it and in the controller
             return last[1]
-        prep = _Prepared(camera, 0, self._clip_box)
-        if prep.footprint is None:
+        vertices = self._footprint_unclipped(camera)
+        if vertices is None:
             result: Polygon = Polygon()
+        elif self._inside_region(vertices):
+            result = Polygon(vertices)  # B_i ⊂ Q: B_i ∩ Q = B_i, without the overlay
         else:
-            inter = Polygon(prep.footprint[0]).intersection(self.region)
+            inter = Polygon(vertices).intersection(self.region)
             result = inter if isinstance(inter, Polygon) else _largest_polygon(inter)
         self._last_footprint = (camera, result)
         return result
+
+    def _footprint_unclipped(self, camera: Camera) -> list[tuple[float, float]] | None:
+        """B_i's vertices before clipping to Q (clipped to the large working box only), or None."""
+        prep = _Prepared(camera, 0, self._clip_box)
+        return None if prep.footprint is None else prep.footprint[0]
+
+    def _inside_region(self, vertices: Sequence[tuple[float, float]]) -> bool:
+        """Every vertex in the convex Q (False when Q is not convex: the caller then clips)."""
+        hp = self._region_halfplanes
+        return hp is not None and all(ax * x + ay * y <= b for ax, ay, b in hp for x, y in vertices)
 
     def drone_terms(self, own: Camera, neighbours: Sequence[Camera] = ()) -> DroneTerms:
         """Gradient and shares of one drone from its camera and its neighbours' (any; those whose
