@@ -90,10 +90,21 @@ class Autopilot(ABC):
 
     # Shared behaviour -------------------------------------------------------------------------------
     def set_mode(self, link: ControlLink, mode: str, timeout_s: float = 5.0) -> VehicleState:
-        """DO_SET_MODE and wait for a HEARTBEAT showing it. Raises ControlError / CommandError."""
+        """DO_SET_MODE and wait for a HEARTBEAT showing it. Raises ControlError / CommandError.
+
+        No ACK after every resend is not yet a failure: on a lossy link the command may have got through
+        and only its ACKs were lost, so the HEARTBEAT decides (for 2 s more)."""
         params = self.set_mode_params(mode, link.state().armed)
         link.expect_mode_change()
-        link.command(MAV_CMD_DO_SET_MODE, params)
+        try:
+            link.command(MAV_CMD_DO_SET_MODE, params)
+        except CommandError as e:
+            if not e.timed_out:
+                raise
+            reached = link.wait_state(lambda s: s.mode == mode, 2.0)
+            if reached is None:
+                raise
+            return reached
         st = link.wait_state(lambda s: s.mode == mode, timeout_s)
         if st is None:
             raise ControlError(

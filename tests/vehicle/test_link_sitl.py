@@ -152,3 +152,19 @@ def test_takeoff_whose_ack_is_lost_goes_on_when_the_resend_is_refused(autopilot:
         ctl.set_fault(0, drop_ack_for=22, drop_ack_count=1)
         link.takeoff(3.0, timeout_s=30.0)
         assert link.in_control and link.state().z_m is not None and link.state().z_m >= 2.5
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("autopilot", FLAVOURS)
+def test_mode_change_whose_acks_are_all_lost_is_judged_by_the_heartbeat(autopilot: str) -> None:
+    """Under 20 % loss each way, 4 tries all lose the command or its ACK 1.7 % of the time (a drone once
+    stayed in the autopilot's hold after its take-off that way). The mode change was carried out; the
+    HEARTBEAT shows it, and taking control goes on."""
+    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+        link.check_failsafe(override=True)
+        link.takeoff(3.0, timeout_s=30.0)
+        assert link.autopilot is not None
+        link.hold()
+        ctl.set_fault(0, drop_ack_for=176, drop_ack_count=-1)  # every DO_SET_MODE ACK lost
+        link.take_control()
+        assert link.in_control and link.autopilot.in_our_mode(link.state())
