@@ -131,8 +131,12 @@ class Autopilot(ABC):
         link.command(MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     def arm(self, link: ControlLink, timeout_s: float = 5.0) -> None:
-        """Arm and wait for the HEARTBEAT armed flag."""
-        link.command(MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+        """Arm and wait for the HEARTBEAT armed flag (which also decides when every ACK was lost)."""
+        try:
+            link.command(MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+        except CommandError as e:
+            if not (e.timed_out and link.wait_state(lambda s: s.armed, 2.0) is not None):
+                raise
         if link.wait_state(lambda s: s.armed, timeout_s) is None:
             raise ControlError(f"{self.name}: arming acknowledged but not reported within {timeout_s} s")
 
@@ -150,12 +154,12 @@ class Autopilot(ABC):
 
 
 def _command_takeoff(link: ControlLink, params: Sequence[float], taking_off: Callable[[VehicleState], bool]) -> None:
-    """MAV_CMD_NAV_TAKEOFF. A refusal of a resend is taken as success when the vehicle is taking off:
-    the first copy was carried out and only its ACK was lost (the resend then meets a vehicle in the air)."""
+    """MAV_CMD_NAV_TAKEOFF. A refusal of a resend, or no ACK at all, is taken as success when the vehicle is
+    taking off: a copy was carried out and only its ACK was lost (a resend then meets a vehicle in the air)."""
     try:
         link.command(MAV_CMD_NAV_TAKEOFF, params)
     except CommandError as e:
-        if not (e.resent and e.result is not None and link.wait_state(taking_off, 2.0) is not None):
+        if not ((e.resent or e.timed_out) and link.wait_state(taking_off, 2.0) is not None):
             raise
 
 

@@ -156,6 +156,18 @@ def test_takeoff_whose_ack_is_lost_goes_on_when_the_resend_is_refused(autopilot:
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
+def test_arm_and_takeoff_whose_acks_are_all_lost_are_judged_by_the_vehicle_state(autopilot: str) -> None:
+    """Every ARM and NAV_TAKEOFF ACK lost (each command carried out): the armed flag and the climb decide."""
+    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+        link.check_failsafe(override=True)
+        ctl.set_fault(0, drop_ack_for=400, drop_ack_count=-1)
+        ctl.set_fault(0, drop_ack_for=22, drop_ack_count=-1)
+        link.takeoff(3.0, timeout_s=30.0)
+        assert link.in_control and link.state().armed and (link.state().z_m or 0.0) >= 2.5
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_mode_change_whose_acks_are_all_lost_is_judged_by_the_heartbeat(autopilot: str) -> None:
     """Under 20 % loss each way, 4 tries all lose the command or its ACK 1.7 % of the time (a drone once
     stayed in the autopilot's hold after its take-off that way). The mode change was carried out; the
