@@ -37,6 +37,7 @@ from companion.coverage.geometry import (
     cell_from_polygon,
     clip_convex_raw,
     fan_triangles,
+    is_convex,
     split_cells,
 )
 from companion.coverage.quadrature import segments_points_xy, triangles_points, triangles_points_xy
@@ -164,7 +165,7 @@ class CoverageProblem:
         self._last_footprint: tuple[Camera, Polygon] | None = None
         # a convex Q as half-planes a·q <= b: a footprint with every corner inside needs no overlay
         self._region_halfplanes: list[tuple[float, float, float]] | None = None
-        if not region.interiors and abs(region.convex_hull.area - region.area) <= 1e-9 * max(region.area, 1.0):
+        if is_convex(region):
             ring = cell_from_polygon(region).vertices  # counter-clockwise
             self._region_halfplanes = [
                 (qy - py, px - qx, (qy - py) * px + (px - qx) * py)

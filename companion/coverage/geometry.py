@@ -228,11 +228,17 @@ def cell_from_polygon(polygon: Polygon) -> ConvexCell:
     return ConvexCell(verts, (FIXED_EDGE,) * len(verts))
 
 
+def is_convex(polygon: Polygon) -> bool:
+    """True for a non-empty polygon without holes whose area is its convex hull's (to 1e-9)."""
+    return (not polygon.is_empty and not polygon.interiors
+            and abs(polygon.convex_hull.area - polygon.area) <= 1e-9 * max(polygon.area, 1.0))
+
+
 def convex_pieces(polygon: Polygon) -> list[Polygon]:
     """A simple polygon as convex pieces: itself if convex, else its constrained Delaunay triangles."""
     if polygon.is_empty:
         return []
-    if abs(polygon.convex_hull.area - polygon.area) <= 1e-9 * max(polygon.area, 1.0):
+    if is_convex(polygon):
         return [polygon]
     triangles = shapely.constrained_delaunay_triangles(polygon)
     return [t for t in shapely.get_parts(triangles) if t.area > _AREA_EPS]

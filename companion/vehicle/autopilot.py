@@ -96,15 +96,7 @@ class Autopilot(ABC):
         and only its ACKs were lost, so the HEARTBEAT decides (for 2 s more)."""
         params = self.set_mode_params(mode, link.state().armed)
         link.expect_mode_change()
-        try:
-            link.command(MAV_CMD_DO_SET_MODE, params)
-        except CommandError as e:
-            if not e.timed_out:
-                raise
-            reached = link.wait_state(lambda s: s.mode == mode, 2.0)
-            if reached is None:
-                raise
-            return reached
+        _command_judged_by_state(link, MAV_CMD_DO_SET_MODE, params, lambda s: s.mode == mode)
         st = link.wait_state(lambda s: s.mode == mode, timeout_s)
         if st is None:
             raise ControlError(
@@ -132,11 +124,7 @@ class Autopilot(ABC):
 
     def arm(self, link: ControlLink, timeout_s: float = 5.0) -> None:
         """Arm and wait for the HEARTBEAT armed flag (which also decides when every ACK was lost)."""
-        try:
-            link.command(MAV_CMD_COMPONENT_ARM_DISARM, (1,))
-        except CommandError as e:
-            if not (e.timed_out and link.wait_state(lambda s: s.armed, 2.0) is not None):
-                raise
+        _command_judged_by_state(link, MAV_CMD_COMPONENT_ARM_DISARM, (1,), lambda s: s.armed)
         if link.wait_state(lambda s: s.armed, timeout_s) is None:
             raise ControlError(f"{self.name}: arming acknowledged but not reported within {timeout_s} s")
 
@@ -153,13 +141,23 @@ class Autopilot(ABC):
         """Arm, climb to ``altitude_m`` above home, end in our mode with the stream running."""
 
 
-def _command_takeoff(link: ControlLink, params: Sequence[float], taking_off: Callable[[VehicleState], bool]) -> None:
-    """MAV_CMD_NAV_TAKEOFF. A refusal of a resend, or no ACK at all, is taken as success when the vehicle is
-    taking off: a copy was carried out and only its ACK was lost (a resend then meets a vehicle in the air)."""
+#: how long the vehicle's state may take to show a command whose ACKs were lost (s)
+EFFECT_WAIT_S = 2.0
+
+
+def _command_judged_by_state(
+    link: ControlLink, command: int, params: Sequence[float], effect: Callable[[VehicleState], bool],
+    refused_resend_ok: bool = False,
+) -> None:
+    """An acknowledged command that, when no ACK came after every resend, succeeded if the vehicle's state
+    shows ``effect`` within EFFECT_WAIT_S: a copy got through and only its ACKs were lost. With
+    ``refused_resend_ok`` a refusal of a resend is judged the same way (the first copy was carried out and
+    the resend met a vehicle already doing it, as a second take-off meets a climbing vehicle)."""
     try:
-        link.command(MAV_CMD_NAV_TAKEOFF, params)
+        link.command(command, params)
     except CommandError as e:
-        if not ((e.resent or e.timed_out) and link.wait_state(taking_off, 2.0) is not None):
+        judged = e.timed_out or (refused_resend_ok and e.resent)
+        if not (judged and link.wait_state(effect, EFFECT_WAIT_S) is not None):
             raise
 
 
@@ -251,8 +249,9 @@ class Px4Autopilot(Autopilot):
         if not st.armed:
             self.arm(link)
         link.expect_mode_change()
-        _command_takeoff(link, (-1, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + altitude_m),
-                         lambda s: s.mode == "AUTO_TAKEOFF" or s.in_air)
+        _command_judged_by_state(link, MAV_CMD_NAV_TAKEOFF,
+                                 (-1, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + altitude_m),
+                                 lambda s: s.mode == "AUTO_TAKEOFF" or s.in_air, refused_resend_ok=True)
         _wait_altitude(link, altitude_m, timeout_s)
         self.take_control(link)
 
@@ -315,7 +314,8 @@ class ArduPilotAutopilot(Autopilot):
             self.set_mode(link, "GUIDED")
         if not link.state().armed:
             self.arm(link)
-        _command_takeoff(link, (0, 0, 0, math.nan, 0, 0, altitude_m), lambda s: s.in_air)
+        _command_judged_by_state(link, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, altitude_m),
+                                 lambda s: s.in_air, refused_resend_ok=True)
         _wait_altitude(link, altitude_m, timeout_s)
         link.streamer.stop_moving()
         link.streamer.start()
