@@ -37,6 +37,8 @@ class Neighbour:
     alive: bool  # liveliness token present
     fresh: bool  # age_s <= quiet_after_s
     uncertainty_m: float  # radius it may have moved since: speed_limit_m_s × age_s
+    #: the footprint as a shapely polygon, when a coverage query has already built it (else None)
+    footprint_polygon: Polygon | None = None
 
     @property
     def drone_id(self) -> int:
@@ -133,11 +135,12 @@ class NeighbourTable:
     def _age(self, e: _Entry, now: float) -> float:
         return max(0.0, now - e.state.t) * self.time_scale
 
-    def _view(self, e: _Entry, now: float) -> Neighbour:
+    def _view(self, e: _Entry, now: float, polygon: Polygon | None = None) -> Neighbour:
         age = self._age(e, now)
         return Neighbour(
             state=e.state, age_s=age, alive=(e.state.drone_id in self._alive) or not self.require_liveliness,
             fresh=age <= self.quiet_after_s, uncertainty_m=e.state.speed_limit_m_s * age,
+            footprint_polygon=polygon,
         )
 
     def get(self, drone_id: int, now: float) -> Neighbour | None:
@@ -171,8 +174,9 @@ class NeighbourTable:
                     continue  # the boxes are already too far apart: so are the footprints
                 if own is None:
                     own = Polygon(own_footprint)
-                if own.distance(e.polygon()) <= reach:
-                    out.append(n)
+                poly = e.polygon()
+                if own.distance(poly) <= reach:
+                    out.append(self._view(e, now, poly))
             return out
 
     def avoidance_neighbours(

@@ -64,6 +64,9 @@ from mesh.validate import DropCounters, SequenceTracker
 
 ORIGIN_TOL_DEG = 1e-7  # ~1 cm
 ORIGIN_TOL_M = 0.01
+#: batches held between two ``drain_states`` (1.6 s at 10 Hz; the oldest go first): a tick later than
+#: that still meets every drone that published in the last 1.6 s
+BATCHES_HELD = 16
 
 
 def new_boot_id() -> int:
@@ -97,6 +100,8 @@ class DroneMeshNode:
         self.config_refresh_s = config_refresh_s
         self.boot_id = new_boot_id()
         self.drops = DropCounters()
+        #: batch entries never opened because a newer batch in the same drain had that drone's state
+        self.superseded_states = 0
         self.neighbours = NeighbourTable(
             drone_id, quiet_after_s=cfg.quiet_after_s, forget_after_s=cfg.forget_after_s,
             max_entries=cfg.max_neighbours, time_scale=cfg.time_scale,
@@ -184,18 +189,23 @@ class DroneMeshNode:
 
     @property
     def state_buffer(self) -> int:
-        """States held between two ``drain_states`` calls with ``poll_states`` (the oldest go first)."""
-        return 8 * self.cfg.max_neighbours
+        """Samples held between two ``drain_states`` calls with ``poll_states`` (the oldest go first): states
+        one by one, or batches (each already the newest state of every drone that sent one)."""
+        return BATCHES_HELD if self.cfg.state_batches else 8 * self.cfg.max_neighbours
 
     def drain_states(self) -> int:
         """With ``poll_states``: validate and record every neighbour state received since the last call
         (the caller's thread does the work, once per control tick, as ``VehicleLink.drain`` does for
-        MAVLink). Returns how many were taken; 0 without ``poll_states``."""
+        MAVLink). Returns how many samples were taken; 0 without ``poll_states``.
+
+        States one by one are all validated, oldest first. Batches are read newest first, and a drone's
+        entry in an older batch is not opened once a newer one of it has been accepted (counted in
+        ``superseded_states``): the table keeps only the newest anyway, and a tick that comes late
+        (a loaded machine) would otherwise validate every drone's state once per batch it missed."""
         sub = self._state_sub
         if sub is None:
             return 0
-        taken = 0
-        now = self.now()
+        samples = []
         for _ in range(self.state_buffer):  # bounded: at most what the ring can hold
             try:
                 sample = sub.try_recv()
@@ -203,9 +213,16 @@ class DroneMeshNode:
                 break
             if sample is None:
                 break
-            self._on_state(sample, now)
-            taken += 1
-        return taken
+            samples.append(sample)
+        now = self.now()
+        if not self.cfg.state_batches:
+            for sample in samples:
+                self._on_state(sample, now)
+            return len(samples)
+        taken: set[int] = set()
+        for sample in reversed(samples):
+            self._on_state(sample, now, taken)
+        return len(samples)
 
     def _next_seq(self) -> int:
         with self._seq_lock:
@@ -292,7 +309,7 @@ class DroneMeshNode:
     def _drop(self, reason: str) -> None:
         self.drops.count(reason)
 
-    def _on_state(self, sample: zenoh.Sample, now: float | None = None) -> None:
+    def _on_state(self, sample: zenoh.Sample, now: float | None = None, taken: set[int] | None = None) -> None:
         try:
             pk = keys.parse_key(str(sample.key_expr))
             if pk is None or pk.kind not in ("state", "states"):
@@ -300,49 +317,60 @@ class DroneMeshNode:
             if pk.swarm != self.swarm:
                 return self._drop("wrong_swarm")
             if pk.kind == "states":
-                return self._on_batch(sample.payload.to_bytes(), now)
+                return self._on_batch(sample.payload.to_bytes(), now, taken)
             assert pk.drone_id is not None
-            return self._accept_state(pk.drone_id, sample.payload.to_bytes(), now)
+            self._accept_state(pk.drone_id, sample.payload.to_bytes(), now)
         except Exception:  # never let a hostile message kill the callback thread
             self._drop("malformed")
         return None
 
-    def _on_batch(self, data: bytes, now: float | None) -> None:
+    def _on_batch(self, data: bytes, now: float | None, taken: set[int] | None = None) -> None:
+        """The entries of one batch; with ``taken`` (drones already accepted from a newer batch, updated
+        here) only the others are opened."""
         try:
             entries = decode_batch(data, self.cfg.limits, self.cfg.max_neighbours)
         except InvalidMessage as e:
             return self._drop(e.reason)
         now = self.now() if now is None else now
         for drone_id, payload in entries:
-            self._accept_state(drone_id, payload, now)
+            if taken is None:
+                self._accept_state(drone_id, payload, now)
+            elif drone_id in taken:
+                self.superseded_states += 1
+            elif self._accept_state(drone_id, payload, now):
+                taken.add(drone_id)
         return None
 
-    def _accept_state(self, key_id: int, payload: bytes, now: float | None) -> None:
-        """Validate one state that came on the key of drone ``key_id`` and record it."""
+    def _accept_state(self, key_id: int, payload: bytes, now: float | None) -> bool:
+        """Validate one state that came on the key of drone ``key_id`` and record it; False if dropped."""
         try:
             if key_id == self.drone_id:
-                return None  # our own, delivered locally
+                return False  # our own, delivered locally
             try:
                 st = decode(payload, self.cfg.limits, expect_kind="state")
             except InvalidMessage as e:
-                return self._drop(e.reason)
+                return self._refuse(e.reason)
             assert isinstance(st, DroneState)
             if st.drone_id != key_id:
-                return self._drop("key_mismatch")
+                return self._refuse("key_mismatch")
             if now is None:
                 now = self.now()
             if st.t > now + self.cfg.future_tolerance_s:
-                return self._drop("future_timestamp")
+                return self._refuse("future_timestamp")
             why = self._seqs.check(("state", st.drone_id), st.boot_id, st.seq, st.t)
             if why:
-                return self._drop(why)
+                return self._refuse(why)
             if not self.neighbours.update(st, now):
-                return self._drop("table_full")
+                return self._refuse("table_full")
             if self.state_events:
                 self._emit(StateReceived(st))
+            return True
         except Exception:  # never let a hostile message kill the callback thread
-            self._drop("malformed")
-        return None
+            return self._refuse("malformed")
+
+    def _refuse(self, reason: str) -> bool:
+        self.drops.count(reason)
+        return False
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         pk = keys.parse_key(str(sample.key_expr))
@@ -370,6 +398,9 @@ class DroneMeshNode:
         if pk.swarm != self.swarm:
             self._drop("wrong_swarm")
             return "wrong_swarm"
+        if self.store.holds(key, data):
+            # what we hold, again (every holder answers a refresh query): verified when it was stored
+            return "duplicate"
         try:
             msg = verify(data, key, pk.kind, self.operator_keys, self.cfg.limits)
         except InvalidMessage as e:
@@ -391,7 +422,7 @@ class DroneMeshNode:
                     self._emit(ViewAngleChanged(msg))
                 return None
             if why == "duplicate":
-                return why  # the one we hold, again (e.g. from a late-join query): not an attack
+                return why  # the version we hold, signed again (other bytes): not an attack
         self._drop(why)
         return why
 

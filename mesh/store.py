@@ -33,6 +33,12 @@ class SignedStore:
             self._items[key] = (version, data, msg)
             return None
 
+    def holds(self, key: str, data: bytes) -> bool:
+        """These exact signed bytes are what is held for ``key`` (already verified when stored)."""
+        with self._lock:
+            it = self._items.get(key)
+            return it is not None and it[1] == data
+
     def get(self, key: str) -> OperatorMessage | None:
         with self._lock:
             it = self._items.get(key)

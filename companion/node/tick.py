@@ -10,6 +10,7 @@ so that a slow or stuck actuator never winds the target up.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -155,13 +156,22 @@ class TickOutput:
     newly_stuck: tuple[str, ...] = ()  # gimbal axes found stuck this tick (now dropped from the free set)
 
 
+@functools.lru_cache(maxsize=256)
+def _camera_spec(sensor_length_mm: float, sensor_width_mm: float, pixels_length: int, pixels_width: int,
+                 ) -> CameraSpec:
+    """A neighbour's camera, checked once per distinct camera rather than once per neighbour per tick."""
+    return CameraSpec(sensor_length_mm, sensor_width_mm, pixels_length, pixels_width)
+
+
 def mesh_to_controller_neighbour(n: Any, use_footprint: bool) -> Neighbour:
     """A mesh ``Neighbour`` (state + age) as the controller's ``Neighbour``. A neighbour used only for
     avoidance (stale or without liveliness) gets an empty footprint so it never counts for coverage."""
     s = n.state
-    cam = CameraSpec(s.camera.sensor_length_mm, s.camera.sensor_width_mm, s.camera.pixels_length,
-                     s.camera.pixels_width)
-    fp = Polygon(s.footprint) if use_footprint else EMPTY
+    cam = _camera_spec(s.camera.sensor_length_mm, s.camera.sensor_width_mm, s.camera.pixels_length,
+                       s.camera.pixels_width)
+    fp = EMPTY
+    if use_footprint:
+        fp = n.footprint_polygon if n.footprint_polygon is not None else Polygon(s.footprint)
     return Neighbour(
         id=s.drone_id, state=CameraState(s.x, s.y, s.z, s.yaw, s.pan, s.tilt, s.focal_mm), camera=cam,
         footprint=fp, age_s=float(n.age_s), max_speed_m_s=float(s.speed_limit_m_s),

@@ -64,3 +64,33 @@ def test_router_forwards_batches_that_the_drone_validates_entry_by_entry() -> No
             assert node.neighbours.get(6, node.now()) is None and node.neighbours.get(8, node.now()) is None
             assert node.drops.snapshot() == {"key_mismatch": 1, "replay": 1}
             assert node.drain_states() == 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+def test_a_late_drain_opens_only_the_newest_batched_state_of_each_drone() -> None:
+    """A tick that comes several batch periods late (a loaded machine) finds several batches waiting.
+    It reads them newest first and opens each drone's newest entry only: the older ones are counted as
+    superseded, never validated one by one, and the table holds the newest state."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    sw = f"c{int(time.time() * 1000) % 100000}"
+    cfg = MeshConfig(swarm=sw, mode="client", connect=(ep,), lease_ms=1000, state_batches=True)
+    raw_cfg = MeshConfig(swarm=sw, mode="client", connect=(ep,), lease_ms=1000)
+    with children() as kids:
+        start_router(kids, ep, "--lease-ms", "1000", "--swarm", sw, "--batch-states-hz", "20")
+        with DroneMeshNode(cfg, 1, origin=ORIGIN, poll_states=True) as node, open_session(raw_cfg) as raw:
+            wait_until(lambda: raw.info.routers_zid(), 5)
+            time.sleep(0.3)
+            node.drain_states()
+            t = node.now()
+            raw.put(keys.state_key(sw, 6), encode(state(6, boot_id=4, seq=1, t=t)))  # in the oldest batch only
+            for seq in range(1, 7):  # 150 ms apart: one batch each (20 Hz)
+                raw.put(keys.state_key(sw, 5), encode(state(5, boot_id=9, seq=seq, t=node.now())))
+                time.sleep(0.15)
+            time.sleep(0.3)
+            assert node.drain_states() >= 5  # the batches that waited
+            n5, n6 = node.neighbours.get(5, node.now()), node.neighbours.get(6, node.now())
+            assert n5 is not None and n5.state.seq == 6
+            assert n6 is not None and n6.state.seq == 1  # an older batch still counts for the drones not in a newer one
+            assert node.superseded_states == 5
+            assert node.drops.snapshot() == {}

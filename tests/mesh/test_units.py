@@ -7,6 +7,7 @@ import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from shapely.geometry import Polygon
 
 from mesh import keys
 from mesh.config import MeshConfig
@@ -50,6 +51,28 @@ def test_view_angle_signed_for_one_drone_cannot_be_moved_to_another() -> None:
     data = sign(v, keys.view_angle_key("s", 1), SK)
     with pytest.raises(InvalidMessage, match="bad_signature"):
         verify(data, keys.view_angle_key("s", 2), "view_angle", [PK])
+
+
+def test_a_configuration_held_byte_for_byte_is_not_verified_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every holder answers the periodic refresh query with what it holds: the bytes already held are
+    not verified again (a signature check each, per holder, per refresh), anything else still is."""
+    from mesh import node as node_module
+    from mesh.node import DroneMeshNode
+
+    n = DroneMeshNode(MeshConfig(swarm="s"), 1, origin=(0.0, 0.0, 0.0), operator_keys=[PK])
+    monkeypatch.setattr(n, "now", lambda: 2e9)
+    calls = []
+    real_verify = node_module.verify
+    monkeypatch.setattr(node_module, "verify", lambda *a, **k: calls.append(1) or real_verify(*a, **k))
+    key = keys.view_angle_key("s", 1)
+    first = sign(ViewAngleConfig(boot_id=1, seq=1, t=1e9, drone_id=1, yaw=1.0), key, SK)
+    assert n.offer_config(key, first) is None and len(calls) == 1
+    assert n.offer_config(key, first) == "duplicate" and len(calls) == 1
+    tampered = first[:-1] + bytes([first[-1] ^ 1])
+    assert n.offer_config(key, tampered) == "bad_signature" and len(calls) == 2
+    newer = sign(ViewAngleConfig(boot_id=1, seq=2, t=1e9, drone_id=1, yaw=2.0), key, SK)
+    assert n.offer_config(key, newer) is None and len(calls) == 3
+    assert n.offer_config(key, first) == "stale_version" and len(calls) == 4  # no longer what is held
 
 
 def test_keygen_files_load(tmp_path: object) -> None:
@@ -123,6 +146,22 @@ def test_neighbour_footprint_relevance_grows_with_age() -> None:
     own = square(0, 0, 10)  # 5 m gap between footprints
     assert tb.coverage_neighbours(own, 1000.0) == []
     assert [n.drone_id for n in tb.coverage_neighbours(own, 1001.5)] == [2]  # could have moved 7.5 m
+
+
+def test_coverage_neighbours_carry_the_footprint_polygon_the_controller_then_uses() -> None:
+    """The polygon built for the overlap test goes with the neighbour, so the tick does not build it again."""
+    from companion.node.tick import mesh_to_controller_neighbour
+
+    tb = NeighbourTable(own_id=1, quiet_after_s=2.0)
+    tb.update(state(2, t=1000.0, footprint=square(15, 0, 10)), 1000.0)
+    tb.set_alive(2, True)
+    (n,) = tb.coverage_neighbours(square(0, 0, 10), 1000.0)
+    assert n.footprint_polygon is not None
+    assert n.footprint_polygon.equals(Polygon(n.state.footprint))
+    assert mesh_to_controller_neighbour(n, True).footprint is n.footprint_polygon
+    assert mesh_to_controller_neighbour(n, False).footprint.is_empty  # avoidance only
+    g = tb.get(2, 1000.0)
+    assert g is not None and g.footprint_polygon is None  # other views do not carry it
 
 
 @settings(max_examples=200, deadline=None)
