@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import random
 import secrets
 import threading
 import time
@@ -99,6 +100,7 @@ class DroneMeshNode:
         self.poll_states = poll_states
         self.config_refresh_s = config_refresh_s
         self.boot_id = new_boot_id()
+        self._rng = random.Random(self.boot_id)
         self.drops = DropCounters()
         #: batch entries never opened because a newer batch in the same drain had that drone's state
         self.superseded_states = 0
@@ -478,6 +480,12 @@ class DroneMeshNode:
                 adopted += 1
         return adopted
 
+    def refresh_delay_s(self) -> float:
+        """Wall seconds to the next configuration refresh: ``config_refresh_s`` × a factor in [0.5, 1.5)
+        drawn afresh each time. Every holder answers a refresh, so drones that started together and
+        refreshed in step would flood the mesh with N² replies at once, every period."""
+        return self.config_refresh_s * (0.5 + self._rng.random())
+
     def _fetch_loop(self, timeout_s: float) -> None:
         delay = 0.0
         while not self._stop.wait(delay):
@@ -485,4 +493,4 @@ class DroneMeshNode:
                 self.fetch_config(timeout_s)
             if self.config_refresh_s <= 0:
                 return
-            delay = self.config_refresh_s
+            delay = self.refresh_delay_s()

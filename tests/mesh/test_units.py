@@ -75,6 +75,19 @@ def test_a_configuration_held_byte_for_byte_is_not_verified_again(monkeypatch: p
     assert n.offer_config(key, first) == "stale_version" and len(calls) == 4  # no longer what is held
 
 
+def test_configuration_refreshes_of_drones_started_together_do_not_fall_in_step() -> None:
+    """Each refresh query is answered by every holder: in-step refreshes would be N² replies at once."""
+    from mesh.node import DroneMeshNode
+
+    nodes = [DroneMeshNode(MeshConfig(swarm="s"), i, origin=(0.0, 0.0, 0.0), config_refresh_s=30.0)
+             for i in range(1, 9)]
+    delays = [n.refresh_delay_s() for n in nodes]
+    assert all(15.0 <= d < 45.0 for d in delays)
+    assert max(delays) - min(delays) > 5.0  # spread (8 draws all within 5 s: probability < 1e-4)
+    again = nodes[0].refresh_delay_s()
+    assert 15.0 <= again < 45.0 and again != delays[0]  # and a node does not repeat one period
+
+
 def test_keygen_files_load(tmp_path: object) -> None:
     k, p = generate_keypair(f"{tmp_path}/op")
     sk = load_private_key(k)
