@@ -1,6 +1,6 @@
 """Run every benchmark and refresh its section of docs/benchmarks.md.
 
-    python bench/run_all.py [--only gradient,tick,mesh,swarm] [--quick] [--no-write]
+    python bench/run_all.py [--only gradient,tick,mesh,swarm] [--quick] [--swarm-repeats 3] [--no-write]
 
 Sections of docs/benchmarks.md between ``<!-- bench:NAME -->`` and ``<!-- /bench:NAME -->`` are replaced
 with the fresh output (machine, load average, command, table); everything else in the file (targets,
@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import re
+import statistics
 import subprocess
 import sys
 import time
@@ -88,31 +89,52 @@ def mesh(quick: bool) -> str:
     return _header(cmd) + "\n" + "\n".join(out.splitlines()[1:]).strip() + "\n"
 
 
-def swarm(quick: bool, sizes: str) -> str:
+def _median(rows: list[dict[str, Any]], key: str) -> float:
+    return float(statistics.median(float(r[key]) for r in rows))
+
+
+def _swarm_row(n: int, runs: list[dict[str, Any]]) -> str:
+    """One table row for the runs of one swarm size: medians, and in brackets the worst run of the ones
+    that have a target (tick rates, gaps, CPU)."""
+    ok = [r for r in runs if "cpu_pct" in r]
+    if not ok:
+        return f"| {n} | 0 of {len(runs)} | failed: {runs[0].get('error', '?')[:200]} |" + " |" * 12
+    med = lambda k: _median(ok, k)  # noqa: E731
+    worst = lambda k, f=max: f(float(r[k]) for r in ok)  # noqa: E731
+    parts = {k: _median([r["cpu_pct"] for r in ok], k) for k in ("companion", "sitl_mock", "router", "sim")
+             if all(k in r["cpu_pct"] for r in ok)}
+    failed = f", {len(runs) - len(ok)} failed" if len(ok) < len(runs) else ""
+    return (
+        f"| {n} | {len(ok)}{failed} | {min(int(r.get('covering', 0)) for r in ok)} / {n} "
+        f"| {100 * med('tick_rate_ok_fraction'):.0f} % ({100 * worst('tick_rate_ok_fraction', min):.0f} %) "
+        f"| {med('tick_rate_hz_min'):.2f} ({worst('tick_rate_hz_min', min):.2f}) / {med('tick_rate_hz_median'):.2f} "
+        f"| {med('max_tick_interval_s'):.3f} ({worst('max_tick_interval_s'):.3f}) s "
+        f"| {med('max_setpoint_gap_s'):.3f} ({worst('max_setpoint_gap_s'):.3f}) s "
+        f"| {med('cpu_pct_total'):.0f} % ({worst('cpu_pct_total'):.0f} %) "
+        f"| {parts.get('companion', 0):.0f} / {parts.get('sitl_mock', 0):.1f} / {parts.get('router', 0):.1f} / "
+        f"{parts.get('sim', 0):.1f} % | {med('companion_cpu_pct_median'):.2f} / {worst('companion_cpu_pct_max'):.2f} % "
+        f"| {med('pss_mb_total'):.0f} MB | {med('companion_rss_mb_median'):.0f} MB | {med('start_s'):.0f} s "
+        f"| {int(sum(int(r.get('violations', 0)) for r in ok))} | {med('load_avg_1m'):.1f} |")
+
+
+def swarm(quick: bool, sizes: str, repeats: int) -> str:
     window = 10 if quick else 20
-    cmd = f"python bench/swarm/run.py --sizes {sizes} --window {window}"
-    out = _run(["bench/swarm/run.py", "--sizes", sizes, "--window", str(window)], 3600)
+    cmd = f"python bench/swarm/run.py --sizes {sizes} --window {window} --repeats {repeats}"
+    out = _run(["bench/swarm/run.py", "--sizes", sizes, "--window", str(window), "--repeats", str(repeats)],
+               3600 * repeats)
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    lines = ["| drones | covering | companions at ≥ 95 % of the nominal 10 Hz | tick rate min / median (Hz) "
-             "| largest tick interval "
-             "| largest setpoint gap | CPU total | companions / vehicle model / router / sim | CPU per companion "
-             "median / max | PSS total | RSS per companion | start-up | sim speed | load |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    by_size: dict[int, list[dict[str, Any]]] = {}
     for r in rows:
-        if "error" in r and "cpu_pct" not in r:
-            lines.append(f"| {r['drones']} | failed: {r['error'][:200]} |" + " |" * 12)
-            continue
-        c = r["cpu_pct"]
-        lines.append(
-            f"| {r['drones']} | {r.get('covering', '?')} / {r['drones']} | {100 * r['tick_rate_ok_fraction']:.0f} % "
-            f"| {r['tick_rate_hz_min']} / "
-            f"{r['tick_rate_hz_median']} | {r['max_tick_interval_s']} s | {r.get('max_setpoint_gap_s', '?')} s | "
-            f"{r['cpu_pct_total']:.0f} % | {c.get('companion', 0):.0f} / {c.get('sitl_mock', 0):.1f} / "
-            f"{c.get('router', 0):.1f} / {c.get('sim', 0):.1f} % | {r['companion_cpu_pct_median']} / "
-            f"{r['companion_cpu_pct_max']} % | {r['pss_mb_total']:.0f} MB | {r['companion_rss_mb_median']} MB | "
-            f"{r['start_s']} s | {r.get('sim_speed')} | {r['load_avg_1m']:.1f} |")
+        by_size.setdefault(int(r["drones"]), []).append(r)
+    lines = [f"Medians of {repeats} runs per size; in brackets the worst run.", "",
+             "| drones | runs | covering (fewest) | companions at ≥ 95 % of the nominal 10 Hz "
+             "| tick rate min / median (Hz) | largest tick interval | largest setpoint gap | CPU total "
+             "| companions / vehicle model / router / sim | CPU per companion median / max | PSS total "
+             "| RSS per companion | start-up | violations (all runs) | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [_swarm_row(n, runs) for n, runs in by_size.items()]
     raw = "\n".join(json.dumps(r) for r in rows)
-    details = f"<details><summary>raw</summary>\n\n```\n{raw}\n```\n</details>\n"
+    details = f"<details><summary>raw (one line per run)</summary>\n\n```\n{raw}\n```\n</details>\n"
     return _header(cmd) + "\n" + "\n".join(lines) + "\n\n" + details
 
 
@@ -132,11 +154,13 @@ def main() -> None:
     ap.add_argument("--only", default="gradient,tick,mesh,swarm")
     ap.add_argument("--quick", action="store_true", help="short windows (smoke run)")
     ap.add_argument("--swarm-sizes", default="4,16,32,64")
+    ap.add_argument("--swarm-repeats", type=int, default=3, help="runs per swarm size (medians are shown)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     a = ap.parse_args()
     print(f"machine: {machine()}; load average {os.getloadavg()[0]:.1f}", flush=True)
     jobs: dict[str, Any] = {"gradient": lambda: gradient(a.quick), "tick": lambda: tick(a.quick),
-                            "mesh": lambda: mesh(a.quick), "swarm": lambda: swarm(a.quick, a.swarm_sizes)}
+                            "mesh": lambda: mesh(a.quick),
+                            "swarm": lambda: swarm(a.quick, a.swarm_sizes, a.swarm_repeats)}
     for name in a.only.split(","):
         t0 = time.monotonic()
         try:
