@@ -156,6 +156,25 @@ class TickOutput:
     newly_stuck: tuple[str, ...] = ()  # gimbal axes found stuck this tick (now dropped from the free set)
 
 
+#: how long a multirotor's velocity loop takes to follow a step command (PX4 and ArduPilot defaults: a few
+#: tenths of a second): the horizontal fence is commanded this far in at full speed (``commanded_fence``)
+TRACKING_LAG_S = 0.2
+
+
+def commanded_fence(fence: Polygon, inset_m: float) -> Polygon:
+    """The fence the controller commands within: ``fence`` shrunk by ``inset_m`` (mitred corners), or the
+    fence itself when shrinking leaves no single polygon.
+
+    The geofence limit slows a drone down as it nears the fence (p + v·horizon stays inside), and the
+    vehicle follows that slow-down with a lag: a drone pushed against the fence by the gradient rides a
+    few centimetres past it (a 32-drone sim: 4 cm for 3 s). The inset keeps the true position inside, as
+    the altitude band's margin does vertically."""
+    inner = fence.buffer(-inset_m, join_style="mitre")
+    if isinstance(inner, Polygon) and not inner.is_empty and inner.is_valid:
+        return inner
+    return fence
+
+
 @functools.lru_cache(maxsize=256)
 def _camera_spec(sensor_length_mm: float, sensor_width_mm: float, pixels_length: int, pixels_width: int,
                  ) -> CameraSpec:
@@ -224,7 +243,7 @@ class ControlCore:
             problem=problem, camera=self.camera, free=self.free, limits=limits, gains=c.gains,
             view_angles=dict(self.view_angles),
             view_angle_gain_per_s=self.view_angle_gain_per_s or c.gains.view_angle_gain_per_s,
-            avoidance=c.avoidance, geofence=c.geofence,
+            avoidance=c.avoidance, geofence=commanded_fence(c.geofence, self.limits.max_speed_m_s * TRACKING_LAG_S),
             keep_inside_weight=1.0 if c.keep_footprints_inside else 0.0,
         )
 

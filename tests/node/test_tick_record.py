@@ -95,3 +95,21 @@ def test_record_round_trip_skips_torn_lines(tmp_path: Path) -> None:
     assert [r["type"] for r in recs] == ["header", "tick"]
     assert recs[0]["version"] == 1 and recs[1]["cost_share"] is None
     json.dumps(recs)
+
+
+def test_the_fence_is_commanded_inside_the_configured_one_by_the_tracking_lag() -> None:
+    """A drone the gradient pushes against the fence must not ride past it on the vehicle's lag: the
+    controller commands within the fence shrunk by max speed × TRACKING_LAG_S (here 5 m/s × 0.2 s = 1 m)."""
+    from companion.node.tick import TRACKING_LAG_S, commanded_fence
+
+    core = _core()
+    inset = 5.0 * TRACKING_LAG_S
+    fence = core._controller.fence() if core._controller is not None else None
+    assert fence is not None and fence.bounds == pytest.approx((-220 + inset, -220 + inset, 220 - inset, 220 - inset))
+    # between the commanded and the configured fence, moving out: the command turns it back in
+    rb = ReadBack(220.0 - inset / 2, 0.0, 40.0, 2.0, 0.0, 0, 0.0, 0.0, 0.0, 8.0)
+    vx, _vy, _vz = core.step(rb, [], 0.1).command.velocity_enu_m_s
+    assert vx < 0.0
+    # a fence too small to shrink is kept as it is
+    sliver = Polygon([(0, 0), (1, 0), (1, 1), (0, 1)])
+    assert commanded_fence(sliver, inset).equals(sliver)
