@@ -171,9 +171,8 @@ class Vehicle:
                 enc.signing.link_id = link_id
                 enc.signing.timestamp = new_signing_timestamp()
         self.links: list[Link] = []
-        self.streams: dict[int, list[float]] = {}  # id -> [interval_s, next_due]
-        for mid, hz in DEFAULT_RATES_HZ.items():
-            self.streams[mid] = [1.0 / hz, 0.0]
+        # per link, as PX4 and ArduPilot keep rates per MAVLink instance: id -> [interval_s, next_due]
+        self.streams: dict[Link, dict[int, list[float]]] = {}
         self.builders: dict[int, tuple[Callable[[], Any], int]] = {
             MSG_HEARTBEAT: (self._m_heartbeat, COMP_AUTOPILOT),
             MSG_SYS_STATUS: (self._m_sys_status, COMP_AUTOPILOT),
@@ -220,16 +219,15 @@ class Vehicle:
     # =============================================================================================
     def attach(self, link: Link) -> None:
         self.links.append(link)
+        self.streams[link] = {mid: [1.0 / hz, 0.0] for mid, hz in DEFAULT_RATES_HZ.items()}
 
-    def _emit(self, msg: Any, comp: int = COMP_AUTOPILOT, link: Link | None = None) -> None:
+    def _emit(self, msg: Any, comp: int = COMP_AUTOPILOT, link: Link | list[Link] | None = None) -> None:
+        """Pack once and send on ``link`` (one, several, or None: every link)."""
         enc = self.enc[comp]
         buf = msg.pack(enc)
         enc.seq = (enc.seq + 1) & 0xFF
-        if link is None:
-            for lk in self.links:
-                lk.send(buf)
-        else:
-            link.send(buf)
+        for lk in self.links if link is None else (link if isinstance(link, list) else [link]):
+            lk.send(buf)
         mid = msg.get_msgId()
         self.sent[mid] = self.sent.get(mid, 0) + 1
 
@@ -277,17 +275,21 @@ class Vehicle:
         self._telemetry(t)
 
     def _telemetry(self, t: float) -> None:
-        for mid, st in self.streams.items():
-            interval = st[0]
-            if interval <= 0.0 or t < st[1]:
-                continue
-            st[1] += interval
-            if st[1] < t:
-                st[1] = t + interval
+        due: dict[int, list[Link]] = {}  # message id -> the links it is due on now
+        for lk in self.links:
+            for mid, st in self.streams[lk].items():
+                interval = st[0]
+                if interval <= 0.0 or t < st[1]:
+                    continue
+                st[1] += interval
+                if st[1] < t:
+                    st[1] = t + interval
+                due.setdefault(mid, []).append(lk)
+        for mid, links in due.items():
             if mid == MSG_GLOBAL_POSITION_INT and not self.gps_ok:
                 continue  # no global position estimate without GPS
             builder, comp = self.builders[mid]
-            self._emit(builder(), comp)
+            self._emit(builder(), comp, links)
         if t >= self._cam_hb_due:
             self._cam_hb_due = t + 1.0
             self._emit(mavlink2.MAVLink_heartbeat_message(30, 8, 0, 0, 4, 3), COMP_CAMERA)
@@ -645,7 +647,7 @@ class Vehicle:
             self.set_mode("AUTO.RTL" if self.px4 else "RTL")
             return ACCEPTED, None
         if cmd == CMD_SET_MESSAGE_INTERVAL:
-            return self._cmd_set_interval(_i(p[0]), p[1], COMP_AUTOPILOT), None
+            return self._cmd_set_interval(_i(p[0]), p[1], COMP_AUTOPILOT, link), None
         if cmd == CMD_GET_MESSAGE_INTERVAL:
             return ACCEPTED, lambda: self._send_interval(_i(p[0]), link)
         if cmd == CMD_REQUEST_MESSAGE:
@@ -754,20 +756,22 @@ class Vehicle:
         self._event(f"Takeoff to {param7:.1f} m")
         return ACCEPTED
 
-    def _cmd_set_interval(self, mid: int, interval_us: float, comp: int) -> int:
+    def _cmd_set_interval(self, mid: int, interval_us: float, comp: int, link: Link) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for the link it came on (the other links keep their rates)."""
         if mid not in self.builders or self.builders[mid][1] != comp:
             return DENIED
+        streams = self.streams[link]
         if interval_us < 0:
-            self.streams[mid] = [0.0, 0.0]
+            streams[mid] = [0.0, 0.0]
         elif interval_us == 0:
             hz = DEFAULT_RATES_HZ.get(mid, 0.0)
-            self.streams[mid] = [1.0 / hz if hz else 0.0, self.now()]
+            streams[mid] = [1.0 / hz if hz else 0.0, self.now()]
         else:
-            self.streams[mid] = [max(interval_us / 1e6, 1e-3), self.now()]
+            streams[mid] = [max(interval_us / 1e6, 1e-3), self.now()]
         return ACCEPTED
 
     def _send_interval(self, mid: int, link: Link) -> None:
-        st = self.streams.get(mid)
+        st = self.streams[link].get(mid)
         us = -1 if st is None or st[0] <= 0 else int(st[0] * 1e6)
         self._emit(mavlink2.MAVLink_message_interval_message(mid, us), link=link)
 
@@ -816,7 +820,7 @@ class Vehicle:
         elif cmd == CMD_REQUEST_MESSAGE:
             result, after = self._cmd_request_message(_i(p[0]), p[1], COMP_CAMERA, link)
         elif cmd == CMD_SET_MESSAGE_INTERVAL and not proxy:
-            result = self._cmd_set_interval(_i(p[0]), p[1], COMP_CAMERA)
+            result = self._cmd_set_interval(_i(p[0]), p[1], COMP_CAMERA, link)
         elif cmd in one:
             b = one[cmd]
             result, after = ACCEPTED, lambda: self._emit(b(dev), comp, link)

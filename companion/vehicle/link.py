@@ -70,7 +70,9 @@ MAV_STATE_ACTIVE = 4
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 
-#: Telemetry requested at start-up (message name -> Hz).
+#: Telemetry requested at start-up (message name -> Hz; 0 turns a stream off on this link). PX4 and
+#: ArduPilot set rates per MAVLink instance (channel), so what is turned off here is off only on the
+#: companion's link, not on the ground station's.
 DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "GLOBAL_POSITION_INT": 10.0,
     "ATTITUDE": 10.0,
@@ -78,6 +80,10 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "SYS_STATUS": 1.0,
     "GPS_RAW_INT": 1.0,
     "HOME_POSITION": 0.5,
+    # streamed by default and read by nothing here: not sent at all costs neither side anything (the
+    # drop_messages filter below is for autopilots that refuse to turn them off)
+    "LOCAL_POSITION_NED": 0.0,
+    "POSITION_TARGET_LOCAL_NED": 0.0,
 }
 
 

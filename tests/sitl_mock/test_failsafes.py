@@ -101,6 +101,49 @@ def test_ardupilot_gcs_failsafe_and_px4_geofence(sitl_factory: Callable[..., Sit
         assert 14.0 < tr["local_ned"][0] < 22.0
 
 
+def _count_ids(sock: socket.socket, seconds: float) -> dict[int, int]:
+    """MAVLink 2 message ids of the datagrams arriving on ``sock`` for ``seconds`` (bounded)."""
+    counts: dict[int, int] = {}
+    sock.settimeout(0.02)
+    deadline = time.monotonic() + seconds
+    for _ in range(100_000):
+        if time.monotonic() >= deadline:
+            break
+        try:
+            data = sock.recv(2048)
+        except TimeoutError:
+            continue
+        if len(data) >= 10 and data[0] == 0xFD:
+            mid = int.from_bytes(data[7:10], "little")
+            counts[mid] = counts.get(mid, 0) + 1
+    return counts
+
+
+def test_message_intervals_are_per_link(mav_factory: Callable[..., MavClient]) -> None:
+    """As PX4 and ArduPilot keep rates per MAVLink instance: a stream turned off on one link (the
+    companion's) still goes to the other (the ground station's)."""
+    from .conftest import start_sitl, stop_sitl_proc
+
+    local_position = 32
+    gcs_port = free_udp_ports(1)[0]
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port))
+    sp = start_sitl(autopilot="px4", extra=["--gcs-port", str(gcs_port),
+                                            "--gcs-local-port-base", str(free_udp_ports(1)[0])])
+    try:
+        c = mav_factory(sp.ports[0])
+        c.wait_heartbeat()
+        assert c.command(511, local_position, -1).result == ACCEPTED  # MAV_CMD_SET_MESSAGE_INTERVAL: off
+        time.sleep(0.3)
+        c.drain()
+        _count_ids(gcs, 0.2)  # the backlog since start-up
+        assert c.recv("LOCAL_POSITION_NED", 1.5) is None  # off on this link ...
+        assert _count_ids(gcs, 1.5).get(local_position, 0) >= 10  # ... still 10 Hz on the ground station's
+    finally:
+        gcs.close()
+        stop_sitl_proc(sp.proc)
+
+
 def test_instances_ports_gcs_link_truth_and_sigterm(tmp_path: Path) -> None:
     from .conftest import start_sitl, stop_sitl_proc
 

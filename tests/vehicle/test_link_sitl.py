@@ -45,6 +45,21 @@ def test_connect_state_failsafe_and_commands(autopilot: str) -> None:
         assert err.value.result == 3  # UNSUPPORTED
 
 
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("autopilot", FLAVOURS)
+def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> None:
+    """LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED are streamed by default and read by nothing: the
+    link turns them off at start-up, so they are neither sent nor dropped unparsed on arrival."""
+    with run_sitl(autopilot) as sitl, open_link(sitl) as link:
+        assert wait_until(lambda: link.state().has_position, 5.0)
+        time.sleep(0.5)  # what was in flight before the vehicle took the request
+        dropped = link.dropped
+        time.sleep(1.5)
+        link.drain()
+        assert link.dropped == dropped  # ~15 a second each while they were on
+        assert link.state().has_position  # GLOBAL_POSITION_INT still comes
+
+
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_offboard_tracking_slow_controller_and_pilot_takeover(autopilot: str) -> None:
