@@ -387,6 +387,32 @@ class CoverageProblem:
                 grad[k] += value
         return DroneTerms(np.array(grad), covered_value, marginal_value, covered_mass, len(cells))
 
+    def covered_mass(self, footprints: Sequence[Polygon]) -> float:
+        """∫ φ over the union of ``footprints`` within Q: the density-weighted covered mass, which the sum
+        of every drone's ``covered_mass`` also is (each cell split 1/|S| between the |S| cameras that see
+        it), without the cells and gradients (a simulation's monitor needs only this)."""
+        union = shapely.union_all([f for f in footprints if not f.is_empty])
+        if union.is_empty or not self._pieces:
+            return 0.0
+        tris: list[FloatArray] = []
+        owner: list[int] = []
+        for k, piece in enumerate(self._pieces):
+            part = piece.polygon.intersection(union)
+            if part.is_empty or part.area <= 0.0:
+                continue
+            polygons = [g for g in shapely.get_parts(part) if isinstance(g, Polygon) and g.area > 0.0]
+            if not polygons:
+                continue
+            for tri in shapely.get_parts(shapely.constrained_delaunay_triangles(shapely.MultiPolygon(polygons))):
+                tris.append(shapely.get_coordinates(tri)[:3])
+                owner.append(k)
+        if not tris:
+            return 0.0
+        scale = self.density.length_scale_m
+        max_piece = 0.25 * scale if np.isfinite(scale) else np.inf
+        pts, w, tri_index = triangles_points(np.array(tris), 8, max_piece)
+        return float(np.sum(w * self._phi(pts, np.array(owner, dtype=np.intp)[tri_index])))
+
     def _mass_of_region(self) -> float:
         """∫_Q φ, finely (once per problem)."""
         if not self._pieces:

@@ -13,7 +13,7 @@ the vehicle in OFFBOARD/GUIDED, horizontal speed, climb rate and yaw rate above 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -95,11 +95,7 @@ class Monitor:
         r.pair_3d_m.append(d3)
         r.steps = len(r.times_s)
         if t_s + 1e-9 >= self._next_weighted:
-            cams = {i: Camera(specs[i], s) for i, s in states.items()}
-            _, terms = self._problem.cost_and_gradients(cams)
-            mass = self._problem.density_mass
-            weighted = sum(tm.covered_mass for tm in terms.values()) / mass if mass > 0 else 0.0
-            r.coverage_rows.append((t_s, area, float(weighted)))
+            r.coverage_rows.append((t_s, area, self._weighted(fps.values())))
             self._next_weighted = t_s + 1.0
         self._check(t_s, truths, states, h, d3, in_control)
         return area
@@ -162,13 +158,13 @@ class Monitor:
         """Force a final weighted-coverage row at the last sample (the summary's final coverage)."""
         r = self.result
         if r.times_s and (not r.coverage_rows or r.coverage_rows[-1][0] < r.times_s[-1]):
-            states = r.states_at(-1)
-            specs = {d.id: d.camera for d in self.scenario.drones}
-            cams = {i: Camera(specs[i], s) for i, s in states.items()}
-            _, terms = self._problem.cost_and_gradients(cams)
-            mass = self._problem.density_mass
-            weighted = sum(tm.covered_mass for tm in terms.values()) / mass if mass > 0 else 0.0
-            r.coverage_rows.append((r.times_s[-1], r.area_coverage[-1], float(weighted)))
+            r.coverage_rows.append((r.times_s[-1], r.area_coverage[-1], self._weighted(self.footprints().values())))
+
+    def _weighted(self, footprints: Iterable[Polygon]) -> float:
+        """Density-weighted coverage: ∫ φ over the union of the footprints / ∫_Q φ (the same number as the
+        sum of the drones' covered masses, without their cells and gradients)."""
+        mass = self._problem.density_mass
+        return self._problem.covered_mass(list(footprints)) / mass if mass > 0 else 0.0
 
     def footprints(self) -> dict[int, Polygon]:
         """Footprints of the last sample."""
