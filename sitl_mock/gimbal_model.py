@@ -12,6 +12,7 @@ GIMBAL_DEVICE_ATTITUDE_STATUS (flag YAW_IN_VEHICLE_FRAME), so the reported quate
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from .config import GimbalConfig
 from .geometry import (
@@ -53,6 +54,7 @@ class GimbalModel:
         self.pitch = math.radians(cfg.initial_pitch_deg)
         self.rates = (0.0, 0.0, 0.0)  # roll, pitch, yaw joint rates (rad/s) of the last step
         self._target_q: Quat | None = quat_from_joints_zxy(0.0, 0.0, self.pitch)
+        self._joints_cache: tuple[tuple[Any, ...], tuple[float, float, float]] | None = None
         self._target_earth = False
         self._rate_cmd: tuple[float, float, float] | None = None  # roll, pitch, yaw rates (rad/s)
         self.yaw_lock = False
@@ -154,10 +156,15 @@ class GimbalModel:
             return
         max_step = math.radians(self.cfg.max_rate_deg_s) * dt
         if self._target_q is not None:
-            q = self._target_q
-            if self._target_earth:
-                q = quat_mul(quat_from_axis_angle(2, -vehicle_yaw), q)
-            ty, tr, tp = self._joints_of(q)
+            # the joint targets change only with a new target (or, for an earth-frame one, the vehicle's
+            # yaw): the companion sends at its tick rate, the model steps at 50 Hz
+            key = (self._target_q, self._target_earth, vehicle_yaw if self._target_earth else 0.0)
+            if self._joints_cache is None or self._joints_cache[0] != key:
+                q = self._target_q
+                if self._target_earth:
+                    q = quat_mul(quat_from_axis_angle(2, -vehicle_yaw), q)
+                self._joints_cache = (key, self._joints_of(q))
+            ty, tr, tp = self._joints_cache[1]
         elif self._rate_cmd is not None:
             rr, pr, yr = self._rate_cmd
             ty, tr, tp = self._clamp(self.yaw + yr * dt, self.roll + rr * dt, self.pitch + pr * dt)
