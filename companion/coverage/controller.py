@@ -11,7 +11,8 @@
    footprint — h = 1 for positions, z/cos²θ for angles (z at nadir; θ the far corner's off-nadir angle),
    s_f = z·L̄/(2f²) m/mm for the focal length —
    and the descent is u_k = −ρ g_k / h_k². The footprint motion ‖(u_k h_k)‖ is capped at
-   ``max_footprint_step_m`` per tick.
+   ``max_footprint_step_m`` per tick; the position part is multiplied by ``position_scale``
+   (``companion.coverage.damping``: halved per recent reversal, where J has a kink).
 5. **View angles** (eq. 27) drive the tracked angles instead of the gradient; non-free variables stay put.
 6. **Box limits** (altitude band, pan/tilt range, focal range), **rate saturation**, the **geofence**,
    the **avoidance barrier** (closing speed × horizon ≤ (d̂ − r)/2, ``avoidance``), and a final uniform
@@ -195,7 +196,7 @@ def _overlapping(
 
 def controller_step(
     own_state: CameraState, neighbours: Sequence[Neighbour], config: ControllerConfig, dt_s: float,
-    command_horizon_s: float | None = None,
+    command_horizon_s: float | None = None, position_scale: float = 1.0,
 ) -> Command:
     """The command for one tick of length ``dt_s`` (s). Pure: same inputs, same command.
 
@@ -203,12 +204,17 @@ def controller_step(
     replaces it, counted from the moment ``own_state`` was measured. The geofence and the separation
     barrier keep their bounds over it (plus the response time), so a caller whose ticks run late or whose
     telemetry is old passes a longer one and gets a more cautious command.
+
+    ``position_scale`` (in (0, 1]) multiplies the position part of the descent before every limit
+    (``companion.coverage.damping.ReversalDamping`` chooses it from the reversals it has seen).
     """
     if not dt_s > 0:
         raise ValueError(f"dt must be positive, got {dt_s!r}")
     horizon_s = dt_s if command_horizon_s is None else max(command_horizon_s, dt_s)
     if not math.isfinite(horizon_s):
         raise ValueError(f"the command horizon must be finite, got {command_horizon_s!r}")
+    if not 0.0 < position_scale <= 1.0:
+        raise ValueError(f"the position scale must be in (0, 1], got {position_scale!r}")
     problem, limits, gains = config.problem, config.limits, config.gains
     own_camera = Camera(config.camera, own_state)
     own_fp = problem.footprint(own_camera)
@@ -251,6 +257,9 @@ def controller_step(
     if footprint_speed > cap:
         descent *= cap / footprint_speed
         active.add("footprint_step")
+    if position_scale < 1.0:
+        descent[0:3] *= position_scale
+        active.add("reversal_damping")
     rates = descent.copy()
 
     # 5. view angles (eq. 27) replace the gradient on the tracked angles

@@ -402,7 +402,7 @@ class CompanionApp:
                 targets=[out.pan_target_rad, out.tilt_target_rad, out.focal_target_mm],
                 neighbours=[list(p) for p in out.neighbours_used], coverage=list(out.coverage_ids),
                 cost_share=self._cost_share,
-                grad_norm=self._grad_norm, limits=sorted(d.active_limits),
+                grad_norm=self._grad_norm, limits=sorted(d.active_limits), position_scale=out.position_scale,
                 setpoint_gap_s=link.streamer.max_gap_s * k,
             )
 

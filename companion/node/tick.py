@@ -22,6 +22,7 @@ from companion.coverage.camera import CameraSpec, CameraState, footprint_corners
 from companion.coverage.config import Limits
 from companion.coverage.controller import Command, ControllerConfig, Neighbour, controller_step
 from companion.coverage.cost import Camera, CoverageProblem, QuadratureSettings
+from companion.coverage.damping import ReversalDamping
 from companion.coverage.density import DensityMap
 from companion.coverage.density_files import parse_density_table
 from companion.coverage.errors import InputError
@@ -154,6 +155,7 @@ class TickOutput:
     neighbours_used: tuple[tuple[int, float], ...]  # (id, age s)
     coverage_ids: tuple[int, ...] = ()  # neighbours whose footprints counted for coverage
     newly_stuck: tuple[str, ...] = ()  # gimbal axes found stuck this tick (now dropped from the free set)
+    position_scale: float = 1.0  # the reversal damping this tick's position descent was scaled by
 
 
 #: how long a multirotor's velocity loop takes to follow a step command (PX4 and ArduPilot defaults: a few
@@ -212,6 +214,7 @@ class ControlCore:
     _controller: ControllerConfig | None = None
     _targets: tuple[float, float, float] | None = None
     _watches: dict[str, AxisWatch] = field(default_factory=lambda: {"pan": AxisWatch(), "tilt": AxisWatch()})
+    _damping: ReversalDamping = field(default_factory=ReversalDamping)
 
     @property
     def free(self) -> frozenset[str]:
@@ -233,6 +236,7 @@ class ControlCore:
             self._controller = None
             return
         c = self.config
+        self._damping = ReversalDamping()  # a new map or new view angles: a new descent, full gain
         problem = CoverageProblem(m.region, m.density, m.baseline_m2_per_px, quadrature=CONTROL_QUADRATURE)
         # the vehicle follows a climb command with a lag: keep the commanded band inside the configured one
         # by what it travels in that time, so the true altitude stays within the configured band
@@ -295,7 +299,9 @@ class ControlCore:
             ctrl = self._controller
             assert ctrl is not None
         state = rb.camera_state()
-        cmd = controller_step(state, neighbours, ctrl, dt_s, command_horizon_s)
+        scale = self._damping.scale
+        cmd = controller_step(state, neighbours, ctrl, dt_s, command_horizon_s, position_scale=scale)
+        self._damping.update(cmd.diagnostics.descent[0:3].tolist(), dt_s)
         lim = self.limits
         pan_t, tilt_t, f_t = self._targets
         lead_angle = lim.max_gimbal_rate_rad_s * TARGET_LEAD_S
@@ -312,7 +318,7 @@ class ControlCore:
                              if n.id in cmd.diagnostics.coverage_neighbours
                              or n.id in cmd.diagnostics.avoidance_neighbours}))
         return TickOutput(cmd, pan_t, tilt_t, f_t, used, tuple(sorted(cmd.diagnostics.coverage_neighbours)),
-                          tuple(sorted(newly)))
+                          tuple(sorted(newly)), scale)
 
     def _check_stuck(self, rb: ReadBack, dt_s: float) -> frozenset[str]:
         """Gimbal axes we drive whose read-back stopped following last tick's target."""

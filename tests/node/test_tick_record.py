@@ -113,3 +113,19 @@ def test_the_fence_is_commanded_inside_the_configured_one_by_the_tracking_lag() 
     # a fence too small to shrink is kept as it is
     sliver = Polygon([(0, 0), (1, 0), (1, 1), (0, 1)])
     assert commanded_fence(sliver, inset).equals(sliver)
+
+
+def test_the_core_damps_the_position_descent_after_a_reversal_until_a_new_map() -> None:
+    """Descents on either side of the density's peak point opposite ways: a reversal, so the next tick's
+    position descent is halved (``companion.coverage.damping``); a new map starts a new descent."""
+    core = _core()
+    west = ReadBack(-60.0, 40.0, 40.0, 0, 0, 0, 0.0, 0.0, 0.0, 8.0)
+    east = ReadBack(100.0, 40.0, 40.0, 0, 0, 0, 0.0, 0.0, 0.0, 8.0)
+    first = core.step(west, [], 0.1)
+    assert first.command.velocity_enu_m_s[0] > 0 and first.position_scale == 1.0
+    second = core.step(east, [], 0.1)
+    assert second.command.velocity_enu_m_s[0] < 0 and second.position_scale == 1.0
+    third = core.step(east, [], 0.1)
+    assert third.position_scale == 0.5 and "reversal_damping" in third.command.diagnostics.active_limits
+    core.set_map(parse_operator_map(_msg(GAUSS, version=(1, 2)), Polygon(SQUARE), ORIGIN))
+    assert core.step(east, [], 0.1).position_scale == 1.0
