@@ -57,7 +57,7 @@ from companion.vehicle.failsafe import FailsafeReport
 from companion.vehicle.frames import GeodeticOrigin
 from companion.vehicle.setpoints import SetpointStreamer
 from companion.vehicle.signing import TimestampStore, load_signing_key
-from companion.vehicle.state import LinkHealth, RateMeter, StateTracker, VehicleState
+from companion.vehicle.state import LinkHealth, LossMeter, RateMeter, StateTracker, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +69,9 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_STATE_ACTIVE = 4
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
+#: with at least this share of the vehicle's frames lost, the setpoint stream is sent redundantly
+#: (``SetpointStreamer.lossy``): loss is usually alike both ways on a radio or a congested link
+LOSSY_LINK_FRACTION = 0.05
 
 #: Telemetry requested at start-up (message name -> Hz; 0 turns a stream off on this link). PX4 and
 #: ArduPilot set rates per MAVLink instance (channel), so what is turned off here is off only on the
@@ -135,6 +138,7 @@ class VehicleLink:
         self._state_lock = threading.Lock()
         self._tracker = StateTracker(config.origin)
         self._rates = RateMeter()
+        self._loss = LossMeter()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._subscribers: list[tuple[frozenset[str] | None, Callable[[Any], None]]] = []
@@ -243,6 +247,7 @@ class VehicleLink:
             bad_signature=getattr(signing, "badsig_count", 0) if signing else 0,
             unsigned_rejected=getattr(signing, "reject_count", 0) if signing else 0,
             send_errors=self._send_errors,
+            loss_fraction=self._loss.fraction,
         )
 
     # ---- state --------------------------------------------------------------------------------------
@@ -597,6 +602,9 @@ class VehicleLink:
                 if not drop or not data or _frame_id(data) not in drop:
                     return data
                 self.dropped += 1
+                head = _frame_header(data)  # its sequence number still counts for the loss
+                if head is not None and head[0] == self.target_system:
+                    self._loss.observe(head[1], head[2])
             return ""
 
         conn.recv = recv
@@ -643,6 +651,7 @@ class VehicleLink:
                 break
             self._handle(msg)
             handled += 1
+        self.streamer.lossy = self._loss.fraction >= LOSSY_LINK_FRACTION
         return handled
 
     def _reader(self) -> None:
@@ -697,6 +706,7 @@ class VehicleLink:
             self.waiters.dispatch(msg)
             return
         self._rates.count(mtype)
+        self._loss.observe(msg.get_srcComponent(), msg.get_seq())
         from_autopilot = msg.get_srcComponent() == self.config.autopilot_component
         if mtype != "HEARTBEAT" or from_autopilot:
             with self._state_lock:
@@ -748,6 +758,15 @@ class VehicleLink:
                 cb(st.mode)
             except Exception:
                 log.exception("on_control_lost callback failed")
+
+
+def _frame_header(data: bytes) -> tuple[int, int, int] | None:
+    """(system id, component id, sequence number) of a MAVLink 2 or 1 frame, else None."""
+    if len(data) >= 10 and data[0] == 0xFD:
+        return data[5], data[6], data[4]
+    if len(data) >= 6 and data[0] == 0xFE:
+        return data[3], data[4], data[2]
+    return None
 
 
 def _frame_id(data: bytes) -> int | None:

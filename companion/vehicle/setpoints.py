@@ -41,6 +41,9 @@ TYPE_MASK_VELOCITY_YAW = IGNORE_PX | IGNORE_PY | IGNORE_PZ | IGNORE_AX | IGNORE_
 #: the slowest guaranteed stream: a 0.2 s gap at most (DESIGN §2; PX4 needs > 2 Hz, ArduPilot's GUID_TIMEOUT
 #: is 3 s)
 MIN_RATE_HZ = 5.0
+#: on a lossy link the thread fills in after 1/LOSSY_FILL_IN of a period (7 Hz -> 21 Hz): with 20 % of
+#: frames lost, a 0.5 s gap then takes ten losses in a row (1e-7), not four (2e-3)
+LOSSY_FILL_IN = 3.0
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,9 @@ class SetpointStreamer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.sent = 0
+        #: the link loses frames (the link sets it): the thread then also fills in after a third of a
+        #: period, between the caller's sends, so that a run of lost setpoints seldom becomes a gap
+        self.lossy = False
         self.max_gap_s = 0.0
         self._last_send_s: float | None = None
         self.last_sent: VelocityCommand = ZERO_COMMAND
@@ -204,9 +210,10 @@ class SetpointStreamer:
     def _run(self) -> None:
         self.tick()
         while not self._stop.is_set():
+            period = self.period_s / LOSSY_FILL_IN if self.lossy else self.period_s
             last = self._last_send_s
-            due_in = self.period_s if last is None else last + self.period_s - self._clock()
+            due_in = period if last is None else last + period - self._clock()
             if due_in <= 0:  # nobody sent for a period: we do
                 self.tick()
-                due_in = self.period_s
+                due_in = period
             self._stop.wait(due_in)

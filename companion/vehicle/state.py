@@ -87,6 +87,37 @@ class LinkHealth:
     bad_signature: int = 0
     unsigned_rejected: int = 0
     send_errors: int = 0
+    loss_fraction: float = 0.0  # of the target's frames, from sequence-number gaps over the last window
+
+
+class LossMeter:
+    """Frames lost on the way from the vehicle, from the gaps in each component's MAVLink sequence numbers
+    (as QGroundControl's and MAVSDK's link quality), over fixed windows. A jump back or of more than
+    half the sequence space is a restart or a reordering, not a loss."""
+
+    def __init__(self, window_s: float = 2.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self._window_s = window_s
+        self._clock = clock
+        self._start = clock()
+        self._last: dict[int, int] = {}  # component id -> last sequence number
+        self._received = 0
+        self._lost = 0
+        self.fraction = 0.0
+
+    def observe(self, component: int, seq: int) -> None:
+        last = self._last.get(component)
+        self._last[component] = seq
+        self._received += 1
+        if last is not None:
+            gap = (seq - last - 1) & 0xFF
+            if gap < 128:
+                self._lost += gap
+        now = self._clock()
+        if now - self._start >= self._window_s:
+            total = self._received + self._lost
+            self.fraction = self._lost / total if total else 0.0
+            self._received = self._lost = 0
+            self._start = now
 
 
 class RateMeter:

@@ -9,7 +9,7 @@ import pytest
 
 from companion.vehicle.autopilot import ArduPilotAutopilot, Px4Autopilot
 from companion.vehicle.frames import GeodeticOrigin, enu_to_ned, ned_to_enu, wrap_pi
-from companion.vehicle.state import RateMeter, StateTracker
+from companion.vehicle.state import LossMeter, RateMeter, StateTracker
 
 from .fakes import FakeMsg
 
@@ -83,3 +83,21 @@ def test_rate_meter_with_fake_clock() -> None:
         meter.count("ATTITUDE")
     assert meter.rates_hz["ATTITUDE"] == pytest.approx(10.0)
     assert meter.total == 20
+
+
+def test_loss_meter_counts_sequence_gaps_per_component() -> None:
+    now = [0.0]
+    meter = LossMeter(window_s=1.0, clock=lambda: now[0])
+    seq = {1: 250, 154: 10}
+    for i in range(1, 101):  # 100 frames of each of two components, every fifth lost, across the wrap
+        now[0] = i * 0.011
+        for comp in seq:
+            seq[comp] = (seq[comp] + 1) & 0xFF
+            if i % 5:
+                meter.observe(comp, seq[comp])
+    assert meter.fraction == pytest.approx(0.2, abs=0.02)
+    clean = LossMeter(window_s=1.0, clock=lambda: now[0])
+    for i in range(60):  # a restart (sequence back to 0) and reordering are not losses
+        now[0] += 0.02
+        clean.observe(1, (i if i < 30 else i - 30) & 0xFF)
+    assert clean.fraction == 0.0

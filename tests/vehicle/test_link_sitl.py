@@ -60,6 +60,23 @@ def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> No
         assert link.state().has_position  # GLOBAL_POSITION_INT still comes
 
 
+@pytest.mark.timeout(60)
+def test_a_lossy_link_is_measured_and_the_setpoint_stream_made_redundant() -> None:
+    """The vehicle model drops 20 % of frames each way: the link measures the loss from sequence gaps and
+    streams setpoints redundantly; on a clean link neither."""
+    with run_sitl("px4", "--loss", "20") as sitl, open_link(sitl) as link:
+        for _ in range(40):  # 4 s of a 10 Hz tick draining the socket
+            link.drain()
+            time.sleep(0.1)
+        assert 0.1 <= link.health().loss_fraction <= 0.3, link.health().loss_fraction
+        assert link.streamer.lossy
+    with run_sitl("px4") as sitl, open_link(sitl) as link:
+        for _ in range(30):
+            link.drain()
+            time.sleep(0.1)
+        assert link.health().loss_fraction == 0.0 and not link.streamer.lossy
+
+
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_offboard_tracking_slow_controller_and_pilot_takeover(autopilot: str) -> None:

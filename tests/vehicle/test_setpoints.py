@@ -102,3 +102,29 @@ def test_streamer_thread_only_fills_in_when_the_caller_stops_sending() -> None:
     n = len(sent_by)
     s.send_now()  # stopped: nothing goes out
     assert len(sent_by) == n
+
+
+def test_on_a_lossy_link_the_thread_also_fills_in_between_the_callers_sends() -> None:
+    """``lossy`` (the link measured lost frames): after a third of a period without a send the thread
+    sends, so a caller at 10 Hz with a 7 Hz streamer gets about twice the stream."""
+    import threading
+    import time
+
+    sent_by: list[str] = []
+    s = SetpointStreamer(lambda f: sent_by.append(threading.current_thread().name), rate_hz=7.0)
+    s.start()
+    try:
+        s.set_velocity(1.0, 0.0, 0.0, 0.0, validity_s=5.0)
+        for lossy in (False, True):
+            s.lossy = lossy
+            n = len(sent_by)
+            for _ in range(15):  # 1.5 s of a 10 Hz caller
+                s.send_now()
+                time.sleep(0.1)
+            by_thread = sent_by[n:].count("setpoint-streamer")
+            if lossy:
+                assert by_thread >= 10, by_thread  # about one between each two of the caller's
+            else:
+                assert by_thread <= 1, by_thread
+    finally:
+        s.stop()
