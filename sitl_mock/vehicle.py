@@ -173,6 +173,7 @@ class Vehicle:
         self.links: list[Link] = []
         # per link, as PX4 and ArduPilot keep rates per MAVLink instance: id -> [interval_s, next_due]
         self.streams: dict[Link, dict[int, list[float]]] = {}
+        self._tx_seq: dict[tuple[int, int], int] = {}  # (id(link), component) -> next sequence number
         self.builders: dict[int, tuple[Callable[[], Any], int]] = {
             MSG_HEARTBEAT: (self._m_heartbeat, COMP_AUTOPILOT),
             MSG_SYS_STATUS: (self._m_sys_status, COMP_AUTOPILOT),
@@ -222,11 +223,14 @@ class Vehicle:
         self.streams[link] = {mid: [1.0 / hz, 0.0] for mid, hz in DEFAULT_RATES_HZ.items()}
 
     def _emit(self, msg: Any, comp: int = COMP_AUTOPILOT, link: Link | list[Link] | None = None) -> None:
-        """Pack once and send on ``link`` (one, several, or None: every link)."""
+        """Send on ``link`` (one, several, or None: every link), each with its own sequence numbers: PX4
+        and ArduPilot count them per MAVLink channel, so a receiver's gaps are its own losses only."""
         enc = self.enc[comp]
-        buf = msg.pack(enc)
-        enc.seq = (enc.seq + 1) & 0xFF
         for lk in self.links if link is None else (link if isinstance(link, list) else [link]):
+            key = (id(lk), comp)
+            enc.seq = self._tx_seq.get(key, 0)
+            buf = msg.pack(enc)
+            self._tx_seq[key] = (enc.seq + 1) & 0xFF
             lk.send(buf)
         mid = msg.get_msgId()
         self.sent[mid] = self.sent.get(mid, 0) + 1

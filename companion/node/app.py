@@ -324,6 +324,8 @@ class CompanionApp:
         assert core is not None
         link.report_healthy()
         link.drain()  # the newest telemetry, read here once per tick (the reader thread is the backstop)
+        link.streamer.lossy = redundant_setpoints(link.lossy, self.loop_runner.recent_max_interval_s,
+                                                  self.loop_runner.period_s)
         self._positions_seen = link.position_updates  # the next tick waits for a newer one
         node.drain_states()  # and the neighbours' newest states, held in Zenoh since the last tick
         rb, problem = self._readback()
@@ -651,6 +653,14 @@ async def _next_or_stop(aw: Awaitable[T], stop: asyncio.Event) -> T | None:
         return task.result()
     task.cancel()
     return None
+
+
+def redundant_setpoints(lossy_link: bool, recent_max_interval_s: float, period_s: float) -> bool:
+    """Whether the setpoint streamer should fill in between ticks (``SetpointStreamer.lossy``): on a lossy
+    link, unless this process is starved (ticks coming over twice as far apart as they should). A starved
+    companion's gaps are its own, its socket may overflow into "loss", and more sends would only deepen
+    them (64 drones on 2 cores: largest gap 0.45 s without, 0.98 s with)."""
+    return lossy_link and recent_max_interval_s <= 2.0 * period_s
 
 
 def _mesh_camera(spec: CameraSpec) -> Any:

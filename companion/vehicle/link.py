@@ -69,8 +69,8 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_STATE_ACTIVE = 4
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
-#: with at least this share of the vehicle's frames lost, the setpoint stream is sent redundantly
-#: (``SetpointStreamer.lossy``): loss is usually alike both ways on a radio or a congested link
+#: with at least this share of the vehicle's frames lost the link counts as lossy (``VehicleLink.lossy``):
+#: loss is usually alike both ways on a radio or a congested link
 LOSSY_LINK_FRACTION = 0.05
 
 #: Telemetry requested at start-up (message name -> Hz; 0 turns a stream off on this link). PX4 and
@@ -249,6 +249,11 @@ class VehicleLink:
             send_errors=self._send_errors,
             loss_fraction=self._loss.fraction,
         )
+
+    @property
+    def lossy(self) -> bool:
+        """At least LOSSY_LINK_FRACTION of the vehicle's frames were lost over the last window."""
+        return self._loss.fraction >= LOSSY_LINK_FRACTION
 
     # ---- state --------------------------------------------------------------------------------------
     def state(self) -> VehicleState:
@@ -651,7 +656,6 @@ class VehicleLink:
                 break
             self._handle(msg)
             handled += 1
-        self.streamer.lossy = self._loss.fraction >= LOSSY_LINK_FRACTION
         return handled
 
     def _reader(self) -> None:

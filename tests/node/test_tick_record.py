@@ -129,3 +129,11 @@ def test_the_core_damps_the_position_descent_after_a_reversal_until_a_new_map() 
     assert third.position_scale == 0.5 and "reversal_damping" in third.command.diagnostics.active_limits
     core.set_map(parse_operator_map(_msg(GAUSS, version=(1, 2)), Polygon(SQUARE), ORIGIN))
     assert core.step(east, [], 0.1).position_scale == 1.0
+
+
+def test_setpoints_are_redundant_on_a_lossy_link_unless_the_companion_is_starved() -> None:
+    from companion.node.app import redundant_setpoints
+
+    assert redundant_setpoints(True, 0.12, 0.1)
+    assert not redundant_setpoints(False, 0.12, 0.1)
+    assert not redundant_setpoints(True, 0.6, 0.1)  # starved: its gaps are its own; more sends would deepen them

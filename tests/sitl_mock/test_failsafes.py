@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import signal
@@ -119,9 +120,10 @@ def _count_ids(sock: socket.socket, seconds: float) -> dict[int, int]:
     return counts
 
 
-def test_message_intervals_are_per_link(mav_factory: Callable[..., MavClient]) -> None:
-    """As PX4 and ArduPilot keep rates per MAVLink instance: a stream turned off on one link (the
-    companion's) still goes to the other (the ground station's)."""
+def test_message_intervals_and_sequence_numbers_are_per_link(mav_factory: Callable[..., MavClient]) -> None:
+    """As PX4 and ArduPilot keep rates and sequence numbers per MAVLink instance: a stream turned off on one
+    link (the companion's) still goes to the other (the ground station's), and leaves no gap in the
+    sequence numbers the first one sees."""
     from .conftest import start_sitl, stop_sitl_proc
 
     local_position = 32
@@ -137,8 +139,16 @@ def test_message_intervals_are_per_link(mav_factory: Callable[..., MavClient]) -
         time.sleep(0.3)
         c.drain()
         _count_ids(gcs, 0.2)  # the backlog since start-up
-        assert c.recv("LOCAL_POSITION_NED", 1.5) is None  # off on this link ...
+        seqs = []
+        deadline = time.monotonic() + 1.5
+        while time.monotonic() < deadline:
+            m = c.conn.recv_match(blocking=True, timeout=0.1)
+            if m is not None and m.get_srcComponent() == 1:
+                assert m.get_type() != "LOCAL_POSITION_NED"  # off on this link ...
+                seqs.append(m.get_seq())
         assert _count_ids(gcs, 1.5).get(local_position, 0) >= 10  # ... still 10 Hz on the ground station's
+        # and each link counts its own sequence numbers: what only the other link gets leaves no gap here
+        assert len(seqs) > 20 and all((b - a) & 0xFF == 1 for a, b in itertools.pairwise(seqs))
     finally:
         gcs.close()
         stop_sitl_proc(sp.proc)

@@ -61,20 +61,20 @@ def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> No
 
 
 @pytest.mark.timeout(60)
-def test_a_lossy_link_is_measured_and_the_setpoint_stream_made_redundant() -> None:
-    """The vehicle model drops 20 % of frames each way: the link measures the loss from sequence gaps and
-    streams setpoints redundantly; on a clean link neither."""
+def test_a_lossy_link_is_measured_from_sequence_gaps() -> None:
+    """The vehicle model drops 20 % of frames each way: the link measures it from the sequence gaps (the
+    companion then streams setpoints redundantly, ``app.redundant_setpoints``); a clean link measures 0."""
     with run_sitl("px4", "--loss", "20") as sitl, open_link(sitl) as link:
         for _ in range(40):  # 4 s of a 10 Hz tick draining the socket
             link.drain()
             time.sleep(0.1)
         assert 0.1 <= link.health().loss_fraction <= 0.3, link.health().loss_fraction
-        assert link.streamer.lossy
+        assert link.lossy
     with run_sitl("px4") as sitl, open_link(sitl) as link:
         for _ in range(30):
             link.drain()
             time.sleep(0.1)
-        assert link.health().loss_fraction == 0.0 and not link.streamer.lossy
+        assert link.health().loss_fraction == 0.0 and not link.lossy
 
 
 @pytest.mark.timeout(90)
