@@ -37,7 +37,8 @@ class FakeLink:
         self.connected = True
         self.in_control = True
         self.commands: list[tuple[float, float, float, float]] = []
-        self.streamer = SimpleNamespace(max_gap_s=0.05)
+        self.streamer = SimpleNamespace(max_gap_s=0.05, lossy=False)
+        self.lossy = False  # frames lost on the way from the vehicle (VehicleLink.lossy)
         self.autopilot = SimpleNamespace(hold_mode="AUTO_LOITER")
         self.position_updates = 0
         self.sent_now = 0  # commands the tick sent at once (send_now) rather than left to the streamer
