@@ -408,20 +408,22 @@ class CoverageProblem:
                 owner.append(k)
         if not tris:
             return 0.0
-        scale = self.density.length_scale_m
-        max_piece = 0.25 * scale if np.isfinite(scale) else np.inf
-        pts, w, tri_index = triangles_points(np.array(tris), 8, max_piece)
-        return float(np.sum(w * self._phi(pts, np.array(owner, dtype=np.intp)[tri_index])))
+        return self._fine_integral(np.array(tris), np.array(owner, dtype=np.intp))
 
     def _mass_of_region(self) -> float:
         """∫_Q φ, finely (once per problem)."""
         if not self._pieces:
             return 0.0
         tris, tri_cell = fan_triangles(self._piece_cells)
+        return self._fine_integral(tris, tri_cell)
+
+    def _fine_integral(self, triangles: FloatArray, piece_of_triangle: NDArray[np.intp]) -> float:
+        """∫ φ over triangles (T, 3, 2), each inside the density piece given for it: order 8, split to a
+        quarter of the density's length scale (the reference accuracy of ∫_Q φ)."""
         scale = self.density.length_scale_m
         max_piece = 0.25 * scale if np.isfinite(scale) else np.inf
-        pts, w, tri_index = triangles_points(tris, 8, max_piece)
-        return float(np.sum(w * self._phi(pts, tri_cell[tri_index])))
+        pts, w, tri_index = triangles_points(triangles, 8, max_piece)
+        return float(np.sum(w * self._phi(pts, piece_of_triangle[tri_index])))
 
 
 def _world_normals(spec: CameraSpec, st: CameraState) -> list[tuple[float, float, float]]:

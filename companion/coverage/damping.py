@@ -37,7 +37,7 @@ class ReversalDamping:
     floor: float = 1.0 / 16.0
     scale: float = 1.0
     _now_s: float = 0.0
-    _previous: tuple[float, float, float] | None = None
+    _previous: tuple[float, float, float, float] | None = None  # the last non-zero descent and its norm
     _reversals: deque[float] = field(default_factory=deque)  # times (s) of the reversals in the window
 
     def update(self, descent_xyz: Sequence[float], dt_s: float) -> float:
@@ -46,10 +46,10 @@ class ReversalDamping:
         norm = math.sqrt(x * x + y * y + z * z)
         if norm > 0.0 and math.isfinite(norm):
             if self._previous is not None:
-                px, py, pz, pn = *self._previous, math.sqrt(sum(c * c for c in self._previous))
+                px, py, pz, pn = self._previous
                 if (x * px + y * py + z * pz) < REVERSAL_COS * norm * pn:
                     self._reversals.append(self._now_s)
-            self._previous = (x, y, z)
+            self._previous = (x, y, z, norm)
         while self._reversals and self._reversals[0] <= self._now_s - self.window_s:
             self._reversals.popleft()
         self.scale = max(self.floor, 0.5 ** len(self._reversals))
