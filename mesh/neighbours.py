@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 from shapely.geometry import Polygon
 
-from mesh.messages import DroneState
+from mesh.messages import DroneState, strictly_convex
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,6 @@ class Neighbour:
     alive: bool  # liveliness token present
     fresh: bool  # age_s <= quiet_after_s
     uncertainty_m: float  # radius it may have moved since: speed_limit_m_s × age_s
-    #: the footprint as a shapely polygon, when a coverage query has already built it (else None)
-    footprint_polygon: Polygon | None = None
 
     @property
     def drone_id(self) -> int:
@@ -48,23 +46,78 @@ class Neighbour:
 @dataclass
 class _Entry:
     state: DroneState
-    poly: Polygon | None = None  # built on the first coverage query that needs it, not on receipt
     box: tuple[float, float, float, float] | None = None  # footprint bounds (x0, y0, x1, y1)
-
-    def polygon(self) -> Polygon:
-        if self.poly is None:
-            self.poly = Polygon(self.state.footprint)
-        return self.poly
+    convex: bool | None = None  # footprint strictly convex (the usual case): no shapely polygon needed
+    poly: Polygon | None = None  # only for a footprint that is not convex, built when first needed
 
     def bounds(self) -> tuple[float, float, float, float]:
         if self.box is None:
             self.box = _bounds(self.state.footprint)
         return self.box
 
+    def is_convex(self) -> bool:
+        if self.convex is None:
+            self.convex = strictly_convex(self.state.footprint)
+        return self.convex
+
+    def polygon(self) -> Polygon:
+        if self.poly is None:
+            self.poly = Polygon(self.state.footprint)
+        return self.poly
+
 
 def _bounds(pts: Sequence[tuple[float, float]]) -> tuple[float, float, float, float]:
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
     return min(xs), min(ys), max(xs), max(ys)
+
+
+def convex_within(a: Sequence[tuple[float, float]], b: Sequence[tuple[float, float]], reach_m: float) -> bool:
+    """Whether two strictly convex rings (not closed, either orientation) are at most ``reach_m`` apart,
+    in plain floats: shapely needs ≈ 9 µs to build each polygon, this ≈ 2–6 µs for two quadrilaterals.
+
+    Separating axes: the distance is at least the gap between the projections on any unit outward edge
+    normal, and two convex polygons with no gap on any edge normal meet. Disjoint, they are nearest at a
+    vertex of one and an edge of the other."""
+    worst = -math.inf
+    for ring, other in ((a, b), (b, a)):
+        # outward normal of the edge p -> q: (qy − py, px − qx) counter-clockwise, the opposite clockwise
+        sign = 1.0 if _twice_signed_area(ring) > 0.0 else -1.0
+        px, py = ring[-1]
+        for qx, qy in ring:
+            nx, ny = sign * (qy - py), sign * (px - qx)
+            offset = nx * qx + ny * qy  # the ring lies on the inner side: its projection is at most this
+            nearest = min([nx * x + ny * y for x, y in other])
+            gap = (nearest - offset) / math.hypot(nx, ny)
+            if gap > reach_m:
+                return False
+            worst = max(worst, gap)
+            px, py = qx, qy
+    if worst <= 0.0:
+        return True
+    return min(_ring_vertex_gap(a, b), _ring_vertex_gap(b, a)) <= reach_m
+
+
+def _twice_signed_area(ring: Sequence[tuple[float, float]]) -> float:
+    px, py = ring[-1]
+    total = 0.0
+    for qx, qy in ring:
+        total += px * qy - qx * py
+        px, py = qx, qy
+    return total
+
+
+def _ring_vertex_gap(ring: Sequence[tuple[float, float]], points: Sequence[tuple[float, float]]) -> float:
+    """The least distance from any of ``points`` to an edge of ``ring``."""
+    best = math.inf
+    px, py = ring[-1]
+    for qx, qy in ring:
+        ex, ey = qx - px, qy - py
+        length_sq = ex * ex + ey * ey
+        for x, y in points:
+            t = 0.0 if length_sq == 0.0 else min(1.0, max(0.0, ((x - px) * ex + (y - py) * ey) / length_sq))
+            best = min(best, math.hypot(x - px - t * ex, y - py - t * ey))
+        px, py = qx, qy
+    return best
 
 
 def _box_gap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
@@ -135,12 +188,11 @@ class NeighbourTable:
     def _age(self, e: _Entry, now: float) -> float:
         return max(0.0, now - e.state.t) * self.time_scale
 
-    def _view(self, e: _Entry, now: float, polygon: Polygon | None = None) -> Neighbour:
+    def _view(self, e: _Entry, now: float) -> Neighbour:
         age = self._age(e, now)
         return Neighbour(
             state=e.state, age_s=age, alive=(e.state.drone_id in self._alive) or not self.require_liveliness,
             fresh=age <= self.quiet_after_s, uncertainty_m=e.state.speed_limit_m_s * age,
-            footprint_polygon=polygon,
         )
 
     def get(self, drone_id: int, now: float) -> Neighbour | None:
@@ -162,7 +214,8 @@ class NeighbourTable:
     ) -> list[Neighbour]:
         """Live, fresh neighbours whose footprints can overlap `own_footprint`."""
         own_box = _bounds(own_footprint)
-        own: Polygon | None = None  # built only if some neighbour passes the cheap bounding-box test
+        own_convex: bool | None = None  # decided only if some neighbour passes the bounding-box test
+        own: Polygon | None = None  # only for a footprint that is not convex
         with self._lock:
             out = []
             for _, e in sorted(self._entries.items()):
@@ -172,11 +225,15 @@ class NeighbourTable:
                 reach = margin_m + n.uncertainty_m
                 if _box_gap(own_box, e.bounds()) > reach:
                     continue  # the boxes are already too far apart: so are the footprints
-                if own is None:
-                    own = Polygon(own_footprint)
-                poly = e.polygon()
-                if own.distance(poly) <= reach:
-                    out.append(self._view(e, now, poly))
+                if own_convex is None:
+                    own_convex = strictly_convex(own_footprint)
+                if own_convex and e.is_convex():
+                    near = convex_within(own_footprint, e.state.footprint, reach)
+                else:
+                    own = own if own is not None else Polygon(own_footprint)
+                    near = own.distance(e.polygon()) <= reach
+                if near:
+                    out.append(n)
             return out
 
     def avoidance_neighbours(

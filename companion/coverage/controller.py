@@ -63,9 +63,12 @@ _ANGLES = ("yaw", "pan", "tilt")
 
 @dataclass(frozen=True)
 class Neighbour:
-    """What a drone knows of a neighbour: its camera state and sensor, its footprint B_j ∩ Q (None: not
-    sent, computed from the state), how old that knowledge is (s), and its speed bound (m/s, horizontal;
-    None: assume the own drone's limits)."""
+    """What a drone knows of a neighbour: its camera state and sensor, how old that knowledge is (s), and
+    its speed bound (m/s, horizontal; None: assume the own drone's limits).
+
+    Whether it counts for coverage is decided from its camera (its footprint meets the own one); an empty
+    ``footprint`` excludes it (a neighbour known only for avoidance). A non-empty ``footprint`` (B_j ∩ Q as
+    it sent it) is informational: the gradient is computed from the camera either way."""
 
     id: int
     state: CameraState
@@ -183,17 +186,6 @@ def _max_off_nadir_rad(state: CameraState, spec: CameraSpec) -> float:
     return min(float(np.arccos(np.clip(cos_off.min(), -1.0, 1.0))), math.radians(80.0))
 
 
-def _overlapping(
-    own_footprint: Polygon, neighbours: Sequence[Neighbour], problem: CoverageProblem
-) -> list[Neighbour]:
-    result = []
-    for n in neighbours:
-        fp = n.footprint if n.footprint is not None else problem.footprint(Camera(n.camera, n.state))
-        if not own_footprint.is_empty and not fp.is_empty and own_footprint.intersects(fp):
-            result.append(n)
-    return result
-
-
 def controller_step(
     own_state: CameraState, neighbours: Sequence[Neighbour], config: ControllerConfig, dt_s: float,
     command_horizon_s: float | None = None, position_scale: float = 1.0,
@@ -217,12 +209,12 @@ def controller_step(
         raise ValueError(f"the position scale must be in (0, 1], got {position_scale!r}")
     problem, limits, gains = config.problem, config.limits, config.gains
     own_camera = Camera(config.camera, own_state)
-    own_fp = problem.footprint(own_camera)
     active: set[str] = set()
 
-    # 1. coverage gradient from overlapping neighbours only
-    coverage_nbrs = _overlapping(own_fp, neighbours, problem)
-    terms = problem.drone_terms(own_camera, [Camera(n.camera, n.state) for n in coverage_nbrs])
+    # 1. coverage gradient from overlapping neighbours only (drone_terms finds which overlap, from the cameras)
+    candidates = [n for n in neighbours if n.footprint is None or not n.footprint.is_empty]
+    terms = problem.drone_terms(own_camera, [Camera(n.camera, n.state) for n in candidates])
+    coverage_nbrs = [candidates[k] for k in terms.neighbours_used]
     grad = terms.gradient / problem.baseline
     descended = config.descended()
     mask = np.array([name in descended for name in STATE_VARIABLES])

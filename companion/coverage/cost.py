@@ -74,7 +74,9 @@ class DroneTerms:
     ``gradient``: ∂J/∂[x, y, z, yaw, pan, tilt, f], per m, rad and mm. ``covered_value``: this drone's
     1/|S|-weighted share of ∫_{∪B}(Y − J_S)φ (so Σ_i covered_value = Y∫_Qφ − J). ``marginal_value``:
     ∫_{B_i}(J_{S∖i} − J_S)φ, how much J would rise without this camera (its "cost share").
-    ``covered_mass``: its 1/|S|-weighted share of ∫_{∪B} φ.
+    ``covered_mass``: its 1/|S|-weighted share of ∫_{∪B} φ. ``neighbours_used``: the indices, in the
+    list given to ``drone_terms``, of the neighbours whose footprints meet the own one (the others were
+    skipped).
     """
 
     gradient: FloatArray
@@ -82,6 +84,7 @@ class DroneTerms:
     marginal_value: float
     covered_mass: float
     cell_count: int
+    neighbours_used: tuple[int, ...] = ()
 
 
 class _Prepared:
@@ -162,7 +165,7 @@ class CoverageProblem:
         span = max(x1 - x0, y1 - y0, 1.0)
         self._clip_box = cell_from_polygon(box(x0 - span, y0 - span, x1 + span, y1 + span))
         self.density_mass = self._mass_of_region()
-        self._last_footprint: tuple[Camera, Polygon] | None = None
+        self._last_footprint: tuple[Camera, list[tuple[float, float]], Polygon | None] | None = None
         # a convex Q as half-planes a·q <= b: a footprint with every corner inside needs no overlay
         self._region_halfplanes: list[tuple[float, float, float]] | None = None
         if is_convex(region):
@@ -176,18 +179,34 @@ class CoverageProblem:
     def footprint(self, camera: Camera) -> Polygon:
         """B_i ∩ Q as a shapely polygon (empty if the camera sees none of Q)."""
         last = self._last_footprint
-        if last is not None and last[0] == camera:  # a tick asks twice: to publish it and in the controller
+        if last is not None and last[0] == camera and last[2] is not None:
+            return last[2]
+        vertices = self.footprint_vertices(camera)
+        last = self._last_footprint
+        assert last is not None
+        result = last[2]
+        if result is None:  # inside Q: the vertices are B_i
+            result = Polygon(vertices) if vertices else Polygon()
+            self._last_footprint = (last[0], last[1], result)
+        return result
+
+    def footprint_vertices(self, camera: Camera) -> list[tuple[float, float]]:
+        """The vertices of B_i ∩ Q (the ring, not closed; [] if the camera sees none of Q). When B_i lies
+        inside a convex Q, no shapely polygon is built: a control tick asks for this once to publish and
+        once to find its neighbours, and the polygon would cost more than the rest of both."""
+        last = self._last_footprint
+        if last is not None and last[0] == camera:
             return last[1]
         vertices = self._footprint_unclipped(camera)
+        poly: Polygon | None = None
         if vertices is None:
-            result: Polygon = Polygon()
-        elif self._inside_region(vertices):
-            result = Polygon(vertices)  # B_i ⊂ Q: B_i ∩ Q = B_i, without the overlay
-        else:
+            vertices, poly = [], Polygon()
+        elif not self._inside_region(vertices):
             inter = Polygon(vertices).intersection(self.region)
-            result = inter if isinstance(inter, Polygon) else _largest_polygon(inter)
-        self._last_footprint = (camera, result)
-        return result
+            poly = inter if isinstance(inter, Polygon) else _largest_polygon(inter)
+            vertices = [] if poly.is_empty else [(float(x), float(y)) for x, y in poly.exterior.coords[:-1]]
+        self._last_footprint = (camera, vertices, poly)
+        return vertices
 
     def _footprint_unclipped(self, camera: Camera) -> list[tuple[float, float]] | None:
         """B_i's vertices before clipping to Q (clipped to the large working box only), or None."""
@@ -204,13 +223,15 @@ class CoverageProblem:
         footprints cannot overlap are skipped)."""
         own_prep = _Prepared(own, 0, self._clip_box)
         others: list[_Prepared] = []
-        for n in neighbours:
+        used: list[int] = []
+        for k, n in enumerate(neighbours):
             candidate = _Prepared(n, len(others) + 1, self._clip_box, with_footprint=False)
             if own_prep.overlaps(candidate):
                 others.append(candidate)
+                used.append(k)
         cams = [own_prep, *others]
         cells = self._cells(own_prep, [own_prep.planes_that_may_cut(o) for o in others])
-        return self._integrate(cams, cells)
+        return self._integrate(cams, cells, tuple(used))
 
     def cost_and_gradients(self, cameras: Mapping[int, Camera]) -> tuple[float, dict[int, DroneTerms]]:
         """J (eq. 13) and each drone's terms, every drone using all the others as neighbours."""
@@ -273,12 +294,12 @@ class CoverageProblem:
             phi[sel] = self._pieces[pieces[0]].evaluate(points[sel])
         return phi
 
-    def _integrate(self, cams: list[_Prepared], cells: list[RawCell]) -> DroneTerms:
+    def _integrate(self, cams: list[_Prepared], cells: list[RawCell], used: tuple[int, ...] = ()) -> DroneTerms:
         """One pass over all cells: every quadrature point of every cell (interior, then the edges on own's
         face lines) is generated, evaluated and reduced with a fixed number of numpy calls, so the cost
         per tick is a few dozen calls plus one Python loop over the cells."""
         if not cells:
-            return DroneTerms(np.zeros(7), 0.0, 0.0, 0.0, 0)
+            return DroneTerms(np.zeros(7), 0.0, 0.0, 0.0, 0)  # B_i sees none of Q: nobody shares anything
         q = self.quadrature
         max_piece = self._max_piece(cams)
         y_inv = 1.0 / self.baseline
@@ -385,7 +406,7 @@ class CoverageProblem:
             sy = np.bincount(face, weight * y[interior:], minlength=4).tolist()
             for k, value in enumerate(_boundary_gradient(own.spec, own.state, own.normals, s0, sx, sy)):
                 grad[k] += value
-        return DroneTerms(np.array(grad), covered_value, marginal_value, covered_mass, len(cells))
+        return DroneTerms(np.array(grad), covered_value, marginal_value, covered_mass, len(cells), used)
 
     def covered_mass(self, footprints: Sequence[Polygon]) -> float:
         """∫ φ over the union of ``footprints`` within Q: the density-weighted covered mass, which the sum

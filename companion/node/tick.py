@@ -186,16 +186,14 @@ def _camera_spec(sensor_length_mm: float, sensor_width_mm: float, pixels_length:
 
 def mesh_to_controller_neighbour(n: Any, use_footprint: bool) -> Neighbour:
     """A mesh ``Neighbour`` (state + age) as the controller's ``Neighbour``. A neighbour used only for
-    avoidance (stale or without liveliness) gets an empty footprint so it never counts for coverage."""
+    avoidance (stale or without liveliness) gets an empty footprint so it never counts for coverage; for
+    the others the controller decides the overlap from the camera (no polygon is built for it)."""
     s = n.state
     cam = _camera_spec(s.camera.sensor_length_mm, s.camera.sensor_width_mm, s.camera.pixels_length,
                        s.camera.pixels_width)
-    fp = EMPTY
-    if use_footprint:
-        fp = n.footprint_polygon if n.footprint_polygon is not None else Polygon(s.footprint)
     return Neighbour(
         id=s.drone_id, state=CameraState(s.x, s.y, s.z, s.yaw, s.pan, s.tilt, s.focal_mm), camera=cam,
-        footprint=fp, age_s=float(n.age_s), max_speed_m_s=float(s.speed_limit_m_s),
+        footprint=None if use_footprint else EMPTY, age_s=float(n.age_s), max_speed_m_s=float(s.speed_limit_m_s),
     )
 
 
@@ -264,11 +262,9 @@ class ControlCore:
         """The footprint to publish: B_i ∩ Q, else the unclipped ground footprint, else a 1 m square under
         the drone (the mesh needs a polygon; a neighbour then still knows where we are)."""
         if self._controller is not None:
-            fp = self._controller.problem.footprint(Camera(self.camera, state))
-            if isinstance(fp, Polygon) and not fp.is_empty and fp.area > 0:
-                coords = [(float(x), float(y)) for x, y in list(fp.exterior.coords)[:-1]]
-                if 3 <= len(coords) <= 64:
-                    return coords
+            coords = self._controller.problem.footprint_vertices(Camera(self.camera, state))
+            if 3 <= len(coords) <= 64 and _ring_area_m2(coords) > 0:
+                return coords
         corners = footprint_corners(self.camera, state)
         if corners is not None:
             poly = Polygon(corners[:, :2])
@@ -326,6 +322,12 @@ class ControlCore:
         commanded = {"pan": (self._targets[0], rb.pan_rad), "tilt": (self._targets[1], rb.tilt_rad)}
         return frozenset(axis for axis, (target, now) in commanded.items()
                          if axis in self.free and self._watches[axis].update(target, now, dt_s))
+
+
+def _ring_area_m2(ring: Sequence[tuple[float, float]]) -> float:
+    """|area| of a ring (not closed), by the shoelace formula."""
+    twice = sum(ax * by - bx * ay for (ax, ay), (bx, by) in zip(ring, [*ring[1:], ring[0]], strict=True))
+    return abs(0.5 * twice)
 
 
 def _lead(target: float, readback: float, lead: float, band: tuple[float, float]) -> float:

@@ -61,6 +61,21 @@ def test_only_overlapping_footprints_enter_the_gradient() -> None:
     assert cmd.diagnostics.coverage_neighbours == (3,)
 
 
+def test_a_neighbour_with_an_empty_footprint_never_counts_for_coverage() -> None:
+    """An empty footprint marks a neighbour known only for avoidance: even overlapping, it is left out,
+    and the gradient is the one without it."""
+    from shapely.geometry import Polygon
+
+    near = Neighbour(3, state(5, 0, 40))
+    alone = controller_step(state(0, 0, 40), [], config(), 0.1)
+    excluded = controller_step(state(0, 0, 40), [Neighbour(3, state(5, 0, 40), footprint=Polygon())], config(), 0.1)
+    shared = controller_step(state(0, 0, 40), [near], config(), 0.1)
+    assert excluded.diagnostics.coverage_neighbours == ()
+    np.testing.assert_array_equal(excluded.diagnostics.gradient, alone.diagnostics.gradient)
+    assert shared.diagnostics.coverage_neighbours == (3,)
+    assert not np.allclose(shared.diagnostics.gradient, alone.diagnostics.gradient)
+
+
 def test_barrier_inside_the_controller_with_stale_neighbour() -> None:
     """The density pulls drone 1 towards the neighbour; the commanded closing speed obeys the bound."""
     av = Avoidance(30.0, 35.0, "horizontal")

@@ -38,14 +38,22 @@ camera_states = st.builds(
 
 
 def assert_matches_finite_differences(problem: CoverageProblem, cameras: dict[int, Camera]) -> None:
+    """Every drone's gradient against central differences at ``STEPS``; a variable that misses there is
+    tried again at a tenth of the step. J has kinks (a footprint vertex crossing a density edge or
+    another footprint's edge): one within a step of the point spoils that difference, not the gradient,
+    and a smaller step leaves it outside (a hypothesis-found case: a kink 3–10 mm from a drone)."""
     cost, terms = problem.cost_and_gradients(cameras)
     analytic = np.array([terms[k].gradient for k in cameras])
-    numeric = np.array([finite_difference_gradient(problem, cameras, k, STEPS) for k in cameras])
-    # FD round-off floor: a few ulps of J over the step
-    floor = 200 * np.finfo(float).eps * abs(cost) / STEPS
     scale = np.abs(analytic).max(axis=0)
-    error = np.abs(analytic - numeric).max(axis=0)
-    assert np.all(error <= 1e-5 * scale + floor), (error, scale, floor)
+    ok = np.zeros(7, dtype=bool)
+    for steps in (STEPS, STEPS / 10):
+        numeric = np.array([finite_difference_gradient(problem, cameras, k, steps) for k in cameras])
+        floor = 200 * np.finfo(float).eps * abs(cost) / steps  # FD round-off floor: a few ulps of J over the step
+        error = np.abs(analytic - numeric).max(axis=0)
+        ok |= error <= 1e-5 * scale + floor
+        if ok.all():
+            return
+    assert ok.all(), (error, scale, floor)
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])

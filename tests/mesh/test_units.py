@@ -161,20 +161,62 @@ def test_neighbour_footprint_relevance_grows_with_age() -> None:
     assert [n.drone_id for n in tb.coverage_neighbours(own, 1001.5)] == [2]  # could have moved 7.5 m
 
 
-def test_coverage_neighbours_carry_the_footprint_polygon_the_controller_then_uses() -> None:
-    """The polygon built for the overlap test goes with the neighbour, so the tick does not build it again."""
+def test_coverage_neighbours_go_to_the_controller_without_a_polygon() -> None:
+    """The controller decides the overlap from the camera: no shapely polygon is built for a neighbour
+    on the way (≈ 35 µs each); one known only for avoidance gets an empty footprint, which excludes it."""
     from companion.node.tick import mesh_to_controller_neighbour
 
     tb = NeighbourTable(own_id=1, quiet_after_s=2.0)
     tb.update(state(2, t=1000.0, footprint=square(15, 0, 10)), 1000.0)
     tb.set_alive(2, True)
     (n,) = tb.coverage_neighbours(square(0, 0, 10), 1000.0)
-    assert n.footprint_polygon is not None
-    assert n.footprint_polygon.equals(Polygon(n.state.footprint))
-    assert mesh_to_controller_neighbour(n, True).footprint is n.footprint_polygon
+    assert mesh_to_controller_neighbour(n, True).footprint is None
     assert mesh_to_controller_neighbour(n, False).footprint.is_empty  # avoidance only
-    g = tb.get(2, 1000.0)
-    assert g is not None and g.footprint_polygon is None  # other views do not carry it
+
+
+def _convex_ring(cx: float, cy: float, half_l: float, half_w: float, turn: float, skew: float,
+                 clockwise: bool) -> list[tuple[float, float]]:
+    """A rotated, skewed quadrilateral (a camera footprint's shape), in either orientation."""
+    import math
+
+    c, s_ = math.cos(turn), math.sin(turn)
+    corners = [(-half_l, -half_w), (half_l + skew, -half_w), (half_l, half_w), (-half_l - skew, half_w)]
+    ring = [(cx + c * x - s_ * y, cy + s_ * x + c * y) for x, y in corners]
+    return ring[::-1] if clockwise else ring
+
+
+ring_args = st.tuples(st.floats(-60, 60), st.floats(-60, 60), st.floats(1, 30), st.floats(1, 30),
+                      st.floats(0, 6.3), st.floats(0, 0.9), st.booleans())
+
+
+@settings(max_examples=400, deadline=None)
+@given(ring_args, ring_args, st.floats(0, 20))
+def test_convex_within_agrees_with_the_shapely_distance(
+    a_args: tuple[float, float, float, float, float, float, bool],
+    b_args: tuple[float, float, float, float, float, float, bool], reach: float,
+) -> None:
+    """The plain-float overlap test of two convex footprints gives shapely's answer, up to 1e-9 m."""
+    from mesh.neighbours import convex_within
+
+    ax, ay, al, aw, at, ask, acw = a_args
+    bx, by, bl, bw, bt, bsk, bcw = b_args
+    a = _convex_ring(ax, ay, al, aw, at, ask * al, acw)
+    b = _convex_ring(bx, by, bl, bw, bt, bsk * bl, bcw)
+    distance = Polygon(a).distance(Polygon(b))
+    got = convex_within(a, b, reach)
+    if abs(distance - reach) > 1e-9:
+        assert got == (distance <= reach), (distance, reach)
+
+
+def test_coverage_neighbours_with_a_footprint_that_is_not_convex() -> None:
+    """A valid non-convex footprint (an L) is tested with its exact shape, not a convex stand-in."""
+    tb = NeighbourTable(own_id=1, quiet_after_s=5.0)
+    ell = ((0.0, 0.0), (30.0, 0.0), (30.0, 10.0), (10.0, 10.0), (10.0, 30.0), (0.0, 30.0))
+    tb.update(state(2, t=1000.0, footprint=ell), 1000.0)
+    tb.set_alive(2, True)
+    inside_the_notch = square(22, 22, 4)  # within the L's bounding box and convex hull, 8 m from the L
+    assert tb.coverage_neighbours(inside_the_notch, 1000.0, margin_m=7.0) == []
+    assert [n.drone_id for n in tb.coverage_neighbours(inside_the_notch, 1000.0, margin_m=8.5)] == [2]
 
 
 @settings(max_examples=200, deadline=None)
