@@ -205,6 +205,27 @@ class NeighbourTable:
         with self._lock:
             return [self._view(e, now) for _, e in sorted(self._entries.items())]
 
+    def far_ids(self, own: DroneState, now: float, clearance_m: float, footprint_margin_m: float,
+                younger_than_s: float, travel_s: float) -> set[int]:
+        """Neighbours that cannot matter for a while on what is held: a state younger than
+        ``younger_than_s``, whose position stays more than ``clearance_m`` (horizontal) and whose
+        footprint's box more than ``footprint_margin_m`` from ours even after both drones fly towards each
+        other at their speed limits for ``travel_s``. A drain need not open their newer states yet: the
+        queries still grow a held state's uncertainty with its age, so nothing is assumed."""
+        own_box = _bounds(own.footprint)
+        out = set()
+        with self._lock:
+            for d, e in self._entries.items():
+                s = e.state
+                age = (now - s.t) * self.time_scale
+                if not 0.0 <= age < younger_than_s:
+                    continue
+                travel = travel_s * (s.speed_limit_m_s + own.speed_limit_m_s)
+                if (math.hypot(s.x - own.x, s.y - own.y) - travel > clearance_m
+                        and _box_gap(own_box, e.bounds()) - travel > footprint_margin_m):
+                    out.add(d)
+        return out
+
     def alive_ids(self) -> set[int]:
         with self._lock:
             return set(self._alive)
@@ -218,11 +239,13 @@ class NeighbourTable:
         own: Polygon | None = None  # only for a footprint that is not convex
         with self._lock:
             out = []
-            for _, e in sorted(self._entries.items()):
-                n = self._view(e, now)
-                if not (n.alive and n.fresh):
+            for d, e in sorted(self._entries.items()):
+                if self.require_liveliness and d not in self._alive:
                     continue
-                reach = margin_m + n.uncertainty_m
+                age = self._age(e, now)
+                if age > self.quiet_after_s:
+                    continue
+                reach = margin_m + e.state.speed_limit_m_s * age
                 if _box_gap(own_box, e.bounds()) > reach:
                     continue  # the boxes are already too far apart: so are the footprints
                 if own_convex is None:
@@ -233,7 +256,7 @@ class NeighbourTable:
                     own = own if own is not None else Polygon(own_footprint)
                     near = own.distance(e.polygon()) <= reach
                 if near:
-                    out.append(n)
+                    out.append(self._view(e, now))
             return out
 
     def avoidance_neighbours(
@@ -246,12 +269,12 @@ class NeighbourTable:
         with self._lock:
             out = []
             for _, e in sorted(self._entries.items()):
-                n = self._view(e, now)
-                if n.age_s > self.forget_after_s:
+                age = self._age(e, now)
+                if age > self.forget_after_s:
                     continue
                 s = e.state
                 d = (math.hypot(s.x - px, s.y - py) if distance == "horizontal"
                      else math.sqrt((s.x - px) ** 2 + (s.y - py) ** 2 + (s.z - pz) ** 2))
-                if d - n.uncertainty_m <= detection_radius_m:
-                    out.append(n)
+                if d - s.speed_limit_m_s * age <= detection_radius_m:
+                    out.append(self._view(e, now))
             return out

@@ -68,6 +68,9 @@ ORIGIN_TOL_M = 0.01
 #: batches held between two ``drain_states`` (1.6 s at 10 Hz; the oldest go first): a tick later than
 #: that still meets every drone that published in the last 1.6 s
 BATCHES_HELD = 16
+#: a far neighbour's footprint box stays at least this far from ours (m) before its states are deferred:
+#: room for a gimbal swing (an overlap missed for under ``quiet_after_s`` costs coverage, not safety)
+FAR_FOOTPRINT_MARGIN_M = 20.0
 
 
 def new_boot_id() -> int:
@@ -87,6 +90,7 @@ class DroneMeshNode:
         self, cfg: MeshConfig, drone_id: int, *, origin: Sequence[float],
         sink: EventSink | None = None, operator_keys: Sequence[Ed25519PublicKey] | None = None,
         state_events: bool = False, config_refresh_s: float = 30.0, poll_states: bool = False,
+        far_clearance_m: float | None = None,
     ) -> None:
         self.cfg = cfg
         self.drone_id = keys.check_drone_id(drone_id)
@@ -104,6 +108,12 @@ class DroneMeshNode:
         self.drops = DropCounters()
         #: batch entries never opened because a newer batch in the same drain had that drone's state
         self.superseded_states = 0
+        #: with batches: neighbours this far (m, horizontal; the avoidance detection radius) and farther
+        #: are opened only as often as they must be to stay fresh (``_far_ids``); None: every drain
+        self.far_clearance_m = far_clearance_m
+        #: batch entries not opened because their drone is far and its held state recent (``far_ids``)
+        self.far_states_deferred = 0
+        self._last_drain_mono = -math.inf
         self.neighbours = NeighbourTable(
             drone_id, quiet_after_s=cfg.quiet_after_s, forget_after_s=cfg.forget_after_s,
             max_entries=cfg.max_neighbours, time_scale=cfg.time_scale,
@@ -221,10 +231,26 @@ class DroneMeshNode:
             for sample in samples:
                 self._on_state(sample, now)
             return len(samples)
+        mono = time.monotonic()
+        interval_s = (mono - self._last_drain_mono) * self.cfg.time_scale
+        self._last_drain_mono = mono
         taken: set[int] = set()
+        far = self._far_ids(now, interval_s) if samples else set()
         for sample in reversed(samples):
-            self._on_state(sample, now, taken)
+            self._on_state(sample, now, taken, far)
         return len(samples)
+
+    def _far_ids(self, now: float, interval_s: float) -> set[int]:
+        """Far neighbours whose held state will still be fresh at the next drain, if it comes as long
+        after this one as this one after the last (``interval_s``, scaled seconds): a deferred drone
+        never leaves the coverage set's freshness because of the deferral."""
+        own, quiet = self.last_state, self.cfg.quiet_after_s
+        if self.far_clearance_m is None or own is None or interval_s >= quiet:
+            return set()
+        if (now - own.t) * self.cfg.time_scale > quiet - interval_s:
+            return set()  # without a recent own state we do not know what is far
+        return self.neighbours.far_ids(own, now, self.far_clearance_m, FAR_FOOTPRINT_MARGIN_M,
+                                       younger_than_s=quiet - interval_s, travel_s=quiet + interval_s)
 
     def _next_seq(self) -> int:
         with self._seq_lock:
@@ -311,7 +337,8 @@ class DroneMeshNode:
     def _drop(self, reason: str) -> None:
         self.drops.count(reason)
 
-    def _on_state(self, sample: zenoh.Sample, now: float | None = None, taken: set[int] | None = None) -> None:
+    def _on_state(self, sample: zenoh.Sample, now: float | None = None, taken: set[int] | None = None,
+                  far: frozenset[int] | set[int] = frozenset()) -> None:
         try:
             pk = keys.parse_key(str(sample.key_expr))
             if pk is None or pk.kind not in ("state", "states"):
@@ -319,16 +346,17 @@ class DroneMeshNode:
             if pk.swarm != self.swarm:
                 return self._drop("wrong_swarm")
             if pk.kind == "states":
-                return self._on_batch(sample.payload.to_bytes(), now, taken)
+                return self._on_batch(sample.payload.to_bytes(), now, taken, far)
             assert pk.drone_id is not None
             self._accept_state(pk.drone_id, sample.payload.to_bytes(), now)
         except Exception:  # never let a hostile message kill the callback thread
             self._drop("malformed")
         return None
 
-    def _on_batch(self, data: bytes, now: float | None, taken: set[int] | None = None) -> None:
+    def _on_batch(self, data: bytes, now: float | None, taken: set[int] | None = None,
+                  far: frozenset[int] | set[int] = frozenset()) -> None:
         """The entries of one batch; with ``taken`` (drones already accepted from a newer batch, updated
-        here) only the others are opened."""
+        here) only the others are opened, and not those in ``far`` either."""
         try:
             entries = decode_batch(data, self.cfg.limits, self.cfg.max_neighbours)
         except InvalidMessage as e:
@@ -339,6 +367,8 @@ class DroneMeshNode:
                 self._accept_state(drone_id, payload, now)
             elif drone_id in taken:
                 self.superseded_states += 1
+            elif drone_id in far:
+                self.far_states_deferred += 1
             elif self._accept_state(drone_id, payload, now):
                 taken.add(drone_id)
         return None

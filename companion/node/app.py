@@ -174,8 +174,10 @@ class CompanionApp:
 
         assert self._aloop is not None
         cfg = MeshConfig.from_dict(self.config.mesh)
+        av = self.config.avoidance
         self.node = DroneMeshNode(cfg, self.config.drone_id, origin=self.config.origin,
-                                  sink=AsyncioSink(self._aloop, self._on_mesh_event), poll_states=True)
+                                  sink=AsyncioSink(self._aloop, self._on_mesh_event), poll_states=True,
+                                  far_clearance_m=av.R_m if av is not None else 0.0)
         self.node.start()
         c = self.config
         if c.mesh_loss_pct > 0 or c.mesh_latency_ms > 0:  # test-only fault injection ([sim], docs/config.md)
@@ -633,7 +635,9 @@ class CompanionApp:
         )
         if self.record is not None:  # per-reason drop counts and loop health, for tests and the soak bench
             self.record.write("stats", t=self.t(), drops=self.node.drops.snapshot(), ticks=stats.ticks,
-                              overruns=stats.overruns, setpoint_gap_s=link.streamer.max_gap_s * k)
+                              overruns=stats.overruns, setpoint_gap_s=link.streamer.max_gap_s * k,
+                              states_superseded=self.node.superseded_states,
+                              states_far_deferred=self.node.far_states_deferred)
 
     @property
     def in_control_state(self) -> bool:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import msgpack
 import pytest
@@ -15,7 +16,7 @@ from mesh.batches import decode_batch, encode_batch
 from mesh.config import MeshConfig, open_session
 from mesh.messages import InvalidMessage, encode
 from mesh.node import DroneMeshNode
-from tests.mesh.helpers import ORIGIN, children, free_port, square, start_router, state, wait_until
+from tests.mesh.helpers import CAMERA, ORIGIN, children, free_port, square, start_router, state, wait_until
 
 
 def test_batch_round_trip_and_malformed_batches_refused() -> None:
@@ -36,7 +37,7 @@ def test_batch_round_trip_and_malformed_batches_refused() -> None:
 
 
 @contextlib.contextmanager
-def _batching_router(prefix: str) -> Iterator[tuple[str, DroneMeshNode, zenoh.Session]]:
+def _batching_router(prefix: str, **node_kw: Any) -> Iterator[tuple[str, DroneMeshNode, zenoh.Session]]:
     """A router batching swarm states at 20 Hz, a drone taking its states from the batches, and a raw
     session to publish states as any drone would; yields (swarm, drone node, raw session)."""
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -45,7 +46,8 @@ def _batching_router(prefix: str) -> Iterator[tuple[str, DroneMeshNode, zenoh.Se
     raw_cfg = MeshConfig(swarm=sw, mode="client", connect=(ep,), lease_ms=1000)
     with children() as kids:
         start_router(kids, ep, "--lease-ms", "1000", "--swarm", sw, "--batch-states-hz", "20")
-        with DroneMeshNode(cfg, 1, origin=ORIGIN, poll_states=True) as node, open_session(raw_cfg) as raw:
+        with (DroneMeshNode(cfg, 1, origin=ORIGIN, poll_states=True, **node_kw) as node,
+              open_session(raw_cfg) as raw):
             wait_until(lambda: raw.info.routers_zid(), 5)
             time.sleep(0.3)
             yield sw, node, raw
@@ -97,3 +99,63 @@ def test_a_late_drain_opens_only_the_newest_batched_state_of_each_drone() -> Non
         assert n6 is not None and n6.state.seq == 1  # an older batch still counts for the drones not in a newer one
         assert node.superseded_states == 5
         assert node.drops.snapshot() == {}
+
+
+def _publish_own(node: DroneMeshNode) -> None:
+    node.publish_state(x=0.0, y=0.0, z=40.0, yaw=0.0, pan=0.0, tilt=0.0, focal_mm=8.0, vx=0.0, vy=0.0, vz=0.0,
+                       speed_limit_m_s=5.0, footprint=square(0, 0, 10), camera=CAMERA, force=True)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+def test_a_far_neighbour_is_opened_only_as_often_as_it_must_to_stay_fresh() -> None:
+    """With ``far_clearance_m``, a batched state of a drone far from us (position and footprint) is not
+    opened while the held one will still be fresh at the next drain (``far_states_deferred``); a near
+    one always is. Drained every 0.1 s, the far drone's held state is renewed before it is
+    ``quiet_after_s`` old, so it never drops out of the coverage set's freshness."""
+    with _batching_router("f", far_clearance_m=25.0) as (sw, node, raw):
+        _publish_own(node)
+        node.drain_states()
+
+        def put(drone_id: int, x: float, seq: int) -> None:
+            st = state(drone_id, boot_id=3, seq=seq, t=node.now(), x=x, footprint=square(x, 0, 10))
+            raw.put(keys.state_key(sw, drone_id), encode(st))
+
+        def held(drone_id: int) -> tuple[int, bool] | None:
+            n = node.neighbours.get(drone_id, node.now())
+            return None if n is None else (n.state.seq, n.fresh)
+
+        put(5, 500.0, 1)
+        put(6, 30.0, 1)  # 30 m: within 25 m once both could close in at 5 m/s for a second
+        assert wait_until(lambda: node.drain_states() >= 0 and held(5) == (1, True) and held(6) == (1, True), 5)
+        seen_5, seen_6 = [], []
+        for seq in range(2, 22):  # 2 s: a state of each every 0.1 s, a drain after each
+            _publish_own(node)
+            put(5, 500.0, seq)
+            put(6, 30.0, seq)
+            time.sleep(0.1)
+            node.drain_states()
+            seen_5.append(held(5))
+            seen_6.append(held(6))
+        assert all(h is not None and h[1] for h in seen_5), seen_5  # always fresh
+        assert len({h[0] for h in seen_5 if h}) in range(2, 6), seen_5  # renewed, but only every ≈ 0.9 s
+        assert len({h[0] for h in seen_6 if h}) >= 15, seen_6  # the near one: every batch
+        assert node.far_states_deferred >= 10
+        assert node.drops.snapshot() == {}
+
+
+def test_far_ids_come_from_the_held_states_and_both_speed_limits() -> None:
+    """Far: held state younger than ``younger_than_s`` and, after both drones close in at their speed
+    limits for ``travel_s``, still beyond the clearance (position) and the margin (footprint boxes)."""
+    from mesh.neighbours import NeighbourTable
+
+    tb = NeighbourTable(own_id=1)
+    own = state(1, t=1000.0, x=0.0, footprint=square(0, 0, 10), speed_limit_m_s=5.0)
+    for drone_id, x, t in ((2, 200.0, 1000.0), (3, 60.0, 1000.0), (4, 200.0, 999.0), (5, 70.0, 1000.0)):
+        tb.update(state(drone_id, t=t, x=x, footprint=square(x, 0, 10), speed_limit_m_s=5.0), 1000.0)
+    # travel = 1.0 × (5 + 5) = 10 m; clearance 25 m, footprint margin 30 m
+    far = tb.far_ids(own, 1000.0, 25.0, 30.0, younger_than_s=0.5, travel_s=1.0)
+    assert 2 in far  # 200 m away, its state fresh
+    assert 4 not in far  # far, but its held state is 1 s old (over 0.5 s): open the next one
+    assert 3 not in far  # 60 − 10 > 25, but the footprint boxes are 40 − 10 = 30 m apart: not beyond 30
+    assert 5 in far  # 70 m, boxes 50 − 10 = 40 m > 30
