@@ -37,7 +37,7 @@ from scenario import grid_scenario
 
 _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 #: py-spy frames that mean "waiting", not working
-_IDLE = ("select (", "wait (threading", "_worker (concurrent", "poll (")
+_IDLE = ("select (", "wait (threading", "_worker (concurrent", "poll (", "sleep (")
 
 
 def _threads(pid: int) -> dict[int, tuple[str, float, int]]:
@@ -91,8 +91,9 @@ def _aggregate(raw: Path, top: int) -> list[str]:
             inclusive[name] += count
     if busy == 0:
         return ["(no busy samples of the main thread)"]
-    lines = [f"main thread: {busy} busy samples; inclusive share of each function"]
-    lines += [f"  {100 * c / busy:5.1f} %  {name}" for name, c in inclusive.most_common(top) if c < busy]
+    lines = [f"main thread: {busy} busy samples; inclusive share of each function (the spine above the "
+             f"control tick, > 90 %, left out)"]
+    lines += [f"  {100 * c / busy:5.1f} %  {name}" for name, c in inclusive.most_common(top) if c <= 0.9 * busy]
     lines.append("top leaf lines")
     lines += [f"  {100 * c / busy:5.1f} %  {name}" for name, c in leaves.most_common(15)]
     return lines
