@@ -604,12 +604,13 @@ class VehicleLink:
         def recv(n: int | None = None) -> Any:
             for _ in range(1000):  # bounded: at most this many dropped datagrams per call
                 data = raw_recv(n)
-                if not drop or not data or _frame_id(data) not in drop:
+                frame = _single_frame(data) if drop and data else None
+                if frame is None or frame[0] not in drop:
                     return data
                 self.dropped += 1
-                head = _frame_header(data)  # its sequence number still counts for the loss
-                if head is not None and head[0] == self.target_system:
-                    self._loss.observe(head[1], head[2])
+                _, system, component, seq = frame
+                if system == self.target_system:  # its sequence number still counts for the loss
+                    self._loss.observe(component, seq)
             return ""
 
         conn.recv = recv
@@ -764,22 +765,14 @@ class VehicleLink:
                 log.exception("on_control_lost callback failed")
 
 
-def _frame_header(data: bytes) -> tuple[int, int, int] | None:
-    """(system id, component id, sequence number) of a MAVLink 2 or 1 frame, else None."""
-    if len(data) >= 10 and data[0] == 0xFD:
-        return data[5], data[6], data[4]
-    if len(data) >= 6 and data[0] == 0xFE:
-        return data[3], data[4], data[2]
-    return None
-
-
-def _frame_id(data: bytes) -> int | None:
-    """The message id of a datagram that is exactly one MAVLink 2 (0xFD) or 1 (0xFE) frame, else None."""
+def _single_frame(data: bytes) -> tuple[int, int, int, int] | None:
+    """(message id, system id, component id, sequence number) of a datagram that is exactly one MAVLink 2
+    (0xFD) or 1 (0xFE) frame, else None."""
     n = len(data)
     if n >= 12 and data[0] == 0xFD:
         signed = 13 if data[2] & 0x01 else 0
         if n == 12 + data[1] + signed:
-            return data[7] | (data[8] << 8) | (data[9] << 16)
+            return data[7] | (data[8] << 8) | (data[9] << 16), data[5], data[6], data[4]
     elif n >= 8 and data[0] == 0xFE and n == 8 + data[1]:
-        return data[5]
+        return data[5], data[3], data[4], data[2]
     return None

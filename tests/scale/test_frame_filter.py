@@ -1,4 +1,5 @@
-"""The vehicle link's pre-decode filter: a datagram's message id is read only from exactly one frame."""
+"""The vehicle link's pre-decode filter: a datagram's message id (and its sender and sequence number, for
+the loss meter) is read only from exactly one frame."""
 
 from __future__ import annotations
 
@@ -6,7 +7,12 @@ import os
 
 import pytest
 
-from companion.vehicle.link import _frame_id
+from companion.vehicle.link import _single_frame
+
+
+def _frame_id(data: bytes) -> int | None:
+    frame = _single_frame(data)
+    return None if frame is None else frame[0]
 
 
 @pytest.fixture(scope="module")
@@ -17,8 +23,9 @@ def mavlink2():  # type: ignore[no-untyped-def]
     return m
 
 
-def _pack(m, msg, signed: bool = False) -> bytes:  # type: ignore[no-untyped-def]
-    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+def _pack(m, msg, signed: bool = False, seq: int = 0) -> bytes:  # type: ignore[no-untyped-def]
+    mav = m.MAVLink(None, srcSystem=7, srcComponent=190)
+    mav.seq = seq
     if signed:
         mav.signing.secret_key = bytes(32)
         mav.signing.link_id = 1
@@ -34,6 +41,8 @@ def test_ids_of_single_frames(mavlink2) -> None:  # type: ignore[no-untyped-def]
     assert _frame_id(_pack(m, local)) == m.MAVLINK_MSG_ID_LOCAL_POSITION_NED
     assert _frame_id(_pack(m, local, signed=True)) == m.MAVLINK_MSG_ID_LOCAL_POSITION_NED
     assert _frame_id(_pack(m, gimbal)) == m.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS  # a 3-byte id (285)
+    assert _single_frame(_pack(m, local, seq=201)) == (m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 7, 190, 201)
+    assert _single_frame(_pack(m, local, signed=True, seq=5)) == (m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 7, 190, 5)
 
 
 def test_anything_but_one_whole_frame_goes_to_the_parser(mavlink2) -> None:  # type: ignore[no-untyped-def]
@@ -47,4 +56,4 @@ def test_anything_but_one_whole_frame_goes_to_the_parser(mavlink2) -> None:  # t
 
 def test_mavlink1_frame() -> None:
     # STX 0xFE, len 0, seq, sys, comp, msgid 0 (HEARTBEAT has a payload; an id is all that is read), 2 CRC
-    assert _frame_id(bytes([0xFE, 0, 0, 1, 1, 42, 0, 0])) == 42
+    assert _single_frame(bytes([0xFE, 0, 9, 3, 1, 42, 0, 0])) == (42, 3, 1, 9)
