@@ -178,25 +178,21 @@ class CoverageProblem:
     # -- public ------------------------------------------------------------------------------------
     def footprint(self, camera: Camera) -> Polygon:
         """B_i ∩ Q as a shapely polygon (empty if the camera sees none of Q)."""
-        last = self._last_footprint
-        if last is not None and last[0] == camera and last[2] is not None:
-            return last[2]
-        vertices = self.footprint_vertices(camera)
-        last = self._last_footprint
-        assert last is not None
-        result = last[2]
-        if result is None:  # inside Q: the vertices are B_i
-            result = Polygon(vertices) if vertices else Polygon()
-            self._last_footprint = (last[0], last[1], result)
-        return result
+        vertices = self.footprint_vertices(camera)  # remembers this camera's footprint
+        assert self._last_footprint is not None
+        cam, ring, poly = self._last_footprint
+        if poly is None:  # B_i ⊂ Q: its polygon is built only now that one is asked for
+            poly = Polygon(vertices) if vertices else Polygon()
+            self._last_footprint = (cam, ring, poly)
+        return poly
 
     def footprint_vertices(self, camera: Camera) -> list[tuple[float, float]]:
         """The vertices of B_i ∩ Q (the ring, not closed; [] if the camera sees none of Q). When B_i lies
-        inside a convex Q, no shapely polygon is built: a control tick asks for this once to publish and
-        once to find its neighbours, and the polygon would cost more than the rest of both."""
+        inside a convex Q, no shapely polygon is built: the control tick publishes these vertices and
+        finds its neighbours with them, and a polygon would cost more than both."""
         last = self._last_footprint
-        if last is not None and last[0] == camera:
-            return last[1]
+        if last is not None and last[0] == camera:  # the same camera again (``footprint``, the monitor)
+            return list(last[1])
         vertices = self._footprint_unclipped(camera)
         poly: Polygon | None = None
         if vertices is None:
@@ -206,7 +202,7 @@ class CoverageProblem:
             poly = inter if isinstance(inter, Polygon) else _largest_polygon(inter)
             vertices = [] if poly.is_empty else [(float(x), float(y)) for x, y in poly.exterior.coords[:-1]]
         self._last_footprint = (camera, vertices, poly)
-        return vertices
+        return list(vertices)
 
     def _footprint_unclipped(self, camera: Camera) -> list[tuple[float, float]] | None:
         """B_i's vertices before clipping to Q (clipped to the large working box only), or None."""

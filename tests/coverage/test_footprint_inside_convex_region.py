@@ -1,4 +1,5 @@
-"""``CoverageProblem.footprint`` skips the overlay when B_i lies inside a convex Q: same polygon either way."""
+"""``CoverageProblem.footprint`` skips the overlay when B_i lies inside a convex Q: same polygon either way;
+``footprint_vertices`` gives its ring, asked before or after the polygon."""
 
 from __future__ import annotations
 
@@ -41,6 +42,17 @@ def test_footprint_is_b_intersect_q_with_or_without_the_overlay(
     if not fast.is_empty:
         assert fast.symmetric_difference(reference).area <= 1e-9 * max(reference.area, 1.0)
         assert fast.is_valid and fast.within(REGIONS[name].buffer(1e-6))
+    after = problem.footprint_vertices(camera)  # remembered from the polygon's call
+    problem._last_footprint = None
+    first = problem.footprint_vertices(camera)  # computed afresh, no polygon asked for yet
+    assert first == after
+    if fast.is_empty:
+        assert first == []
+    else:
+        assert problem.footprint(camera).equals(fast)
+        assert Polygon(first).symmetric_difference(reference).area <= 1e-9 * max(reference.area, 1.0)
+    first.append((0.0, 0.0))  # a caller's list is its own: the remembered ring is unchanged
+    assert problem.footprint_vertices(camera) == after
 
 
 def test_only_a_convex_region_without_holes_takes_the_fast_path() -> None:
