@@ -188,11 +188,19 @@ class NeighbourTable:
     def _age(self, e: _Entry, now: float) -> float:
         return max(0.0, now - e.state.t) * self.time_scale
 
+    def _is_alive(self, drone_id: int) -> bool:
+        return drone_id in self._alive or not self.require_liveliness
+
+    @staticmethod
+    def _uncertainty_m(e: _Entry, age_s: float) -> float:
+        """How far the neighbour may have moved since its held state: speed limit × age."""
+        return e.state.speed_limit_m_s * age_s
+
     def _view(self, e: _Entry, now: float) -> Neighbour:
         age = self._age(e, now)
         return Neighbour(
-            state=e.state, age_s=age, alive=(e.state.drone_id in self._alive) or not self.require_liveliness,
-            fresh=age <= self.quiet_after_s, uncertainty_m=e.state.speed_limit_m_s * age,
+            state=e.state, age_s=age, alive=self._is_alive(e.state.drone_id),
+            fresh=age <= self.quiet_after_s, uncertainty_m=self._uncertainty_m(e, age),
         )
 
     def get(self, drone_id: int, now: float) -> Neighbour | None:
@@ -240,12 +248,12 @@ class NeighbourTable:
         with self._lock:
             out = []
             for d, e in sorted(self._entries.items()):
-                if self.require_liveliness and d not in self._alive:
+                if not self._is_alive(d):
                     continue
                 age = self._age(e, now)
                 if age > self.quiet_after_s:
                     continue
-                reach = margin_m + e.state.speed_limit_m_s * age
+                reach = margin_m + self._uncertainty_m(e, age)
                 if _box_gap(own_box, e.bounds()) > reach:
                     continue  # the boxes are already too far apart: so are the footprints
                 if own_convex is None:
@@ -275,6 +283,6 @@ class NeighbourTable:
                 s = e.state
                 d = (math.hypot(s.x - px, s.y - py) if distance == "horizontal"
                      else math.sqrt((s.x - px) ** 2 + (s.y - py) ** 2 + (s.z - pz) ** 2))
-                if d - s.speed_limit_m_s * age <= detection_radius_m:
+                if d - self._uncertainty_m(e, age) <= detection_radius_m:
                     out.append(self._view(e, now))
             return out

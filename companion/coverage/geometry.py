@@ -8,6 +8,7 @@ run over exactly the edges where a camera's footprint boundary lies.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,12 +65,13 @@ def clip(cell: ConvexCell, a: tuple[float, float], b: float, label: int) -> Conv
             qx, qy = verts[k]
             out_v.append((px + t * (qx - px), py + t * (qy - py)))
             out_l.append(cell.labels[j])
-    if len(out_v) < 3 or _area(out_v) < _AREA_EPS:
+    if len(out_v) < 3 or signed_area(out_v) < _AREA_EPS:
         return None
     return ConvexCell(tuple(out_v), tuple(out_l))
 
 
-def _area(verts: list[tuple[float, float]] | tuple[tuple[float, float], ...]) -> float:
+def signed_area(verts: Sequence[tuple[float, float]]) -> float:
+    """Signed area of a ring (not closed; positive counter-clockwise), m² for metre vertices."""
     # the shoelace sum in edge order 0→1, 1→2, …, n−1→0 (without an index modulo per edge)
     total = 0.0
     x0, y0 = px, py = verts[0]
@@ -124,7 +126,7 @@ def clip_convex_raw(
                 (px, py), (qx, qy) = verts[j], verts[k]
                 new_v.append((px + t * (qx - px), py + t * (qy - py)))
                 new_l.append(labels[j])
-        if len(new_v) < 3 or _area(new_v) < _AREA_EPS:
+        if len(new_v) < 3 or signed_area(new_v) < _AREA_EPS:
             return None
         verts, labels = new_v, new_l
     return verts, labels
@@ -207,9 +209,9 @@ def split_cells(cells: list[RawCell], halfplanes: list[HalfPlane], bit: int) -> 
                             else:
                                 out_v.append(cross)
                                 out_l.append(label)
-                if len(out_v) >= 3 and _area(out_v) >= _AREA_EPS:
+                if len(out_v) >= 3 and signed_area(out_v) >= _AREA_EPS:
                     outside.append((out_v, out_l, piece, mask))
-                if len(in_v) < 3 or _area(in_v) < _AREA_EPS:
+                if len(in_v) < 3 or signed_area(in_v) < _AREA_EPS:
                     inside_left = False
                     break
                 verts, labels = in_v, in_l

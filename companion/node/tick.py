@@ -26,6 +26,7 @@ from companion.coverage.damping import ReversalDamping
 from companion.coverage.density import DensityMap
 from companion.coverage.density_files import parse_density_table
 from companion.coverage.errors import InputError
+from companion.coverage.geometry import signed_area
 from companion.coverage.view_angle import AngleReference
 from companion.node.config import CompanionConfig
 from mesh.messages import DEFAULT_LIMITS
@@ -263,7 +264,7 @@ class ControlCore:
         the drone (the mesh needs a polygon; a neighbour then still knows where we are)."""
         if self._controller is not None:
             coords = self._controller.problem.footprint_vertices(Camera(self.camera, state))
-            if 3 <= len(coords) <= 64 and _ring_area_m2(coords) > 0:
+            if 3 <= len(coords) <= 64 and signed_area(coords) != 0:
                 return coords
         corners = footprint_corners(self.camera, state)
         if corners is not None:
@@ -322,12 +323,6 @@ class ControlCore:
         commanded = {"pan": (self._targets[0], rb.pan_rad), "tilt": (self._targets[1], rb.tilt_rad)}
         return frozenset(axis for axis, (target, now) in commanded.items()
                          if axis in self.free and self._watches[axis].update(target, now, dt_s))
-
-
-def _ring_area_m2(ring: Sequence[tuple[float, float]]) -> float:
-    """|area| of a ring (not closed), by the shoelace formula."""
-    twice = sum(ax * by - bx * ay for (ax, ay), (bx, by) in zip(ring, [*ring[1:], ring[0]], strict=True))
-    return abs(0.5 * twice)
 
 
 def _lead(target: float, readback: float, lead: float, band: tuple[float, float]) -> float:

@@ -3,7 +3,7 @@ kept here as the readable reference those are tested against (same vertices, lab
 
 from __future__ import annotations
 
-from companion.coverage.geometry import _AREA_EPS, ConvexCell, _area, clip
+from companion.coverage.geometry import _AREA_EPS, ConvexCell, clip, signed_area
 
 
 def split_by_line(
@@ -54,8 +54,8 @@ def split_by_line(
         elif sq >= 0.0:
             out_v.append(cross)  # type: ignore[arg-type]
             out_l.append(lj)
-    inside = ConvexCell(tuple(in_v), tuple(in_l)) if len(in_v) >= 3 and _area(in_v) >= _AREA_EPS else None
-    outside = ConvexCell(tuple(out_v), tuple(out_l)) if len(out_v) >= 3 and _area(out_v) >= _AREA_EPS else None
+    inside = ConvexCell(tuple(in_v), tuple(in_l)) if len(in_v) >= 3 and signed_area(in_v) >= _AREA_EPS else None
+    outside = ConvexCell(tuple(out_v), tuple(out_l)) if len(out_v) >= 3 and signed_area(out_v) >= _AREA_EPS else None
     return inside, outside
 
 
