@@ -73,7 +73,7 @@ def _bounds(pts: Sequence[tuple[float, float]]) -> tuple[float, float, float, fl
 
 def convex_within(a: Sequence[tuple[float, float]], b: Sequence[tuple[float, float]], reach_m: float) -> bool:
     """Whether two strictly convex rings (not closed, either orientation) are at most ``reach_m`` apart,
-    in plain floats: shapely needs ≈ 9 µs to build each polygon, this ≈ 2–6 µs for two quadrilaterals.
+    in plain floats: shapely needs ≈ 9 µs to build each polygon, this ≈ 3–7 µs for two quadrilaterals.
 
     Separating axes: the distance is at least the gap between the projections on any unit outward edge
     normal, and two convex polygons with no gap on any edge normal meet. Disjoint, they are nearest at a
