@@ -62,23 +62,21 @@ def gradient(quick: bool) -> str:
 
 def tick(quick: bool) -> str:
     ticks = 100 if quick else 600
-    cmd = f"python bench/tick/run.py --ticks {ticks}  # and again with --grid"
-    r = json.loads(_run(["bench/tick/run.py", "--ticks", str(ticks), "--json"], 900).strip().splitlines()[-1])
-    g = json.loads(_run(["bench/tick/run.py", "--ticks", str(ticks), "--json", "--grid"], 900)
-                   .strip().splitlines()[-1])
+    cmd = f"python bench/tick/run.py --ticks {ticks} --loop locked  # and again with --loop grid, triggered"
+    runs = {loop: json.loads(_run(["bench/tick/run.py", "--ticks", str(ticks), "--json", "--loop", loop], 900)
+                             .strip().splitlines()[-1]) for loop in ("locked", "grid", "triggered")}
+    r = runs["locked"]
+    rows = "".join(
+        f"| telemetry on the socket → setpoint on the wire: {v['loop']} | {v.get('latency_ms_median', '–')} ms "
+        f"| {v.get('latency_ms_p99', '–')} ms | {v.get('latency_ms_max', '–')} ms | {v.get('latency_samples', 0)} |\n"
+        for v in runs.values())
     return _header(cmd) + (
         "\n| measure | median | p99 | max | samples |\n|---|---|---|---|---|\n"
         f"| tick compute (footprint + controller step), {r['neighbours_given']} neighbours given, "
         f"{r['coverage_neighbours_median']:g} overlapping | {r['compute_ms_median']} ms | {r['compute_ms_p99']} ms "
         f"| {r['compute_ms_max']} ms | {r['ticks']} |\n"
         f"| the same, CPU time of the thread (not inflated by other processes) | {r['compute_cpu_ms_median']} ms "
-        f"| {r['compute_cpu_ms_p99']} ms | | {r['ticks']} |\n"
-        f"| telemetry on the socket → setpoint on the wire, loop triggered by the position (tick_on_telemetry) "
-        f"| {r.get('latency_ms_median', '–')} ms | {r.get('latency_ms_p99', '–')} ms | "
-        f"| {r.get('latency_samples', 0)} |\n"
-        f"| fixed 10 Hz grid (the default loop): telemetry *decoded* → setpoint on the wire (the position also "
-        f"waited 0–100 ms in the socket) | {g.get('latency_ms_median', '–')} ms | {g.get('latency_ms_p99', '–')} ms | "
-        f"| {g.get('latency_samples', 0)} |\n")
+        f"| {r['compute_cpu_ms_p99']} ms | | {r['ticks']} |\n" + rows)
 
 
 def mesh(quick: bool) -> str:
@@ -98,18 +96,23 @@ def _swarm_row(n: int, runs: list[dict[str, Any]]) -> str:
     that have a target (tick rates, gaps, CPU)."""
     ok = [r for r in runs if "cpu_pct" in r]
     if not ok:
-        return f"| {n} | 0 of {len(runs)} | failed: {runs[0].get('error', '?')[:200]} |" + " |" * 12
+        return f"| {n} | 0 of {len(runs)} | failed: {runs[0].get('error', '?')[:200]} |" + " |" * 13
     med = lambda k: _median(ok, k)  # noqa: E731
     worst = lambda k, f=max: f(float(r[k]) for r in ok)  # noqa: E731
     parts = {k: _median([r["cpu_pct"] for r in ok], k) for k in ("companion", "sitl_mock", "router", "sim")
              if all(k in r["cpu_pct"] for r in ok)}
     failed = f", {len(runs) - len(ok)} failed" if len(ok) < len(runs) else ""
+    timed = [r for r in ok if "telemetry_to_setpoint_ms_p99" in r]
+    latency = (f"{_median(timed, 'telemetry_to_setpoint_ms_median'):.1f} / "
+               f"{_median(timed, 'telemetry_to_setpoint_ms_p99'):.1f} "
+               f"({max(float(r['telemetry_to_setpoint_ms_p99']) for r in timed):.1f}) ms") if timed else "–"
     return (
         f"| {n} | {len(ok)}{failed} | {min(int(r.get('covering', 0)) for r in ok)} / {n} "
         f"| {100 * med('tick_rate_ok_fraction'):.0f} % ({100 * worst('tick_rate_ok_fraction', min):.0f} %) "
         f"| {med('tick_rate_hz_min'):.2f} ({worst('tick_rate_hz_min', min):.2f}) / {med('tick_rate_hz_median'):.2f} "
         f"| {med('max_tick_interval_s'):.3f} ({worst('max_tick_interval_s'):.3f}) s "
         f"| {med('max_setpoint_gap_s'):.3f} ({worst('max_setpoint_gap_s'):.3f}) s "
+        f"| {latency} "
         f"| {med('cpu_pct_total'):.0f} % ({worst('cpu_pct_total'):.0f} %) "
         f"| {parts.get('companion', 0):.0f} / {parts.get('sitl_mock', 0):.1f} / {parts.get('router', 0):.1f} / "
         f"{parts.get('sim', 0):.1f} % | {med('companion_cpu_pct_median'):.2f} / {worst('companion_cpu_pct_max'):.2f} % "
@@ -128,10 +131,11 @@ def swarm(quick: bool, sizes: str, repeats: int) -> str:
         by_size.setdefault(int(r["drones"]), []).append(r)
     lines = [f"Medians of {repeats} runs per size; in brackets the worst run.", "",
              "| drones | runs | covering (fewest) | companions at ≥ 95 % of the nominal 10 Hz "
-             "| tick rate min / median (Hz) | largest tick interval | largest setpoint gap | CPU total "
+             "| tick rate min / median (Hz) | largest tick interval | largest setpoint gap "
+             "| telemetry → setpoint median / p99 (all ticks) | CPU total "
              "| companions / vehicle model / router / sim | CPU per companion median / max | PSS total "
              "| RSS per companion | start-up | violations (all runs) | load |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [_swarm_row(n, runs) for n, runs in by_size.items()]
     raw = "\n".join(json.dumps(r) for r in rows)
     details = f"<details><summary>raw (one line per run)</summary>\n\n```\n{raw}\n```\n</details>\n"

@@ -7,7 +7,9 @@ companion writes covering ticks to its flight record, CPU times of every process
 sampled, again ``--window`` wall seconds later (memory then too), and the sim is stopped (SIGTERM: it
 stops its children by pid and prints its summary). From the flight records (simulated time): each
 companion's achieved tick rate over the common covering window and its largest tick interval; from the
-summary: the largest setpoint gap (vehicle side and the companion's stream), violations.
+summary: the largest setpoint gap (vehicle side and the companion's stream), violations; from the covering
+ticks in that window: the telemetry-to-setpoint latency (the position datagram's kernel arrival stamp on
+the companion's socket to that tick's setpoint on the wire), median and p99 over all companions' ticks.
 """
 
 from __future__ import annotations
@@ -34,8 +36,9 @@ from scenario import grid_scenario
 NOMINAL_HZ = 10.0
 
 
-def _ticks(record: Path) -> list[tuple[float, float]]:
-    """(t, setpoint_gap_s) of every covering tick in a flight record (a torn last line skipped)."""
+def _ticks(record: Path) -> list[tuple[float, float | None]]:
+    """(t, telemetry_to_setpoint_ms) of every covering tick in a flight record (a torn last line skipped;
+    the latency is None where the link has no arrival stamps)."""
     out = []
     try:
         lines = record.read_text(encoding="utf-8").splitlines()
@@ -49,7 +52,8 @@ def _ticks(record: Path) -> list[tuple[float, float]]:
         except ValueError:
             continue
         if d.get("kind", d.get("type")) == "tick" or "cmd" in d:
-            out.append((float(d["t"]), float(d.get("setpoint_gap_s", 0.0))))
+            latency = d.get("telemetry_to_setpoint_ms")
+            out.append((float(d["t"]), None if latency is None else float(latency)))
     return out
 
 
@@ -124,10 +128,11 @@ def run_once(n: int, window_s: float, speed: float, start_timeout_s: float,
     firsts = [v[0][0] for v in ticks.values() if v] or [0.0]
     lasts = [v[-1][0] for v in ticks.values() if v] or [0.0]
     lo, hi = max(firsts) + 2.0, min(lasts)
-    rates, intervals = [], []
+    rates, intervals, latencies = [], [], []
     for k in range(1, n + 1):  # a companion without a record or ticks counts as 0 Hz
         v = ticks.get(f"drone-{k}", [])
         ts = [t for t, _ in v if lo <= t <= hi]
+        latencies += [ms for t, ms in v if lo <= t <= hi and ms is not None]
         rates.append((len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else 0.0)
         intervals.append(max((b - a for a, b in itertools.pairwise(ts)), default=float("inf")))
     result["window_sim_s"] = round(hi - lo, 1)
@@ -136,6 +141,12 @@ def run_once(n: int, window_s: float, speed: float, start_timeout_s: float,
     result["tick_rate_ok_fraction"] = round(sum(r >= 0.95 * nominal_hz for r in rates) / len(rates), 3)
     result["max_tick_interval_s"] = round(max(intervals), 3)
     result["covering"] = sum(1 for v in ticks.values() if v)
+    if latencies:  # position on the companion's socket -> its setpoint on the wire, every covering tick
+        latencies.sort()
+        result["telemetry_to_setpoint_ms_median"] = round(statistics.median(latencies), 2)
+        result["telemetry_to_setpoint_ms_p99"] = round(latencies[min(len(latencies) - 1,
+                                                                     int(0.99 * len(latencies)))], 2)
+        result["telemetry_to_setpoint_samples"] = len(latencies)
     try:
         summary = json.loads(out)
         drones = summary["drones"]

@@ -1,21 +1,19 @@
 """Benchmark: one companion control tick — compute time, and telemetry-to-setpoint latency.
 
-    python bench/tick/run.py [--ticks 300] [--drones 16] [--json]
+    python bench/tick/run.py [--ticks 300] [--drones 16] [--loop locked|grid|triggered] [--json]
 
 Compute: ``ControlCore.footprint`` + ``ControlCore.step`` (what ``CompanionApp._tick`` computes) for a
 drone in the middle of the swarm bench's grid scenario (avoidance on, every angle free), its grid
 neighbours as the mesh would hand them over, the own state moving a little every tick. Median and p99.
 
-Latency: an in-process vehicle model (``sitl_mock.Simulator``, one PX4 vehicle) and a ``VehicleLink``; a
-loop does what the companion's control loop does with ``control.tick_on_telemetry`` (``companion.node.loop``,
-triggered mode): from 3/4 of a
-period after the previous tick it waits for the socket to become readable, drains it, and ticks as soon
-as a new GLOBAL_POSITION_INT has been decoded — ``link.state()``, the compute above, then
-``link.set_velocity(..., send_now=True)``. Latency = the time the SET_POSITION_TARGET_LOCAL_NED carrying
-that tick's command went out − the time the socket became readable with the position in it (so it
-includes decoding, the compute and the send; not the kernel's own µs). ``--grid`` measures the default loop
-instead (ticks on a fixed 10 Hz grid, the socket drained by the tick, the setpoint sent by the tick): the
-position then also waits in the socket for up to a period, which this figure does not include.
+Latency: an in-process vehicle model (``sitl_mock.Simulator``, one PX4 vehicle streaming GLOBAL_POSITION_INT
+at 10 Hz) and a ``VehicleLink``, driven by the companion's own ``FixedRateLoop`` on the real clock, whose tick
+does what ``CompanionApp._tick`` does: drain the socket, ``link.state()``, the compute above, then the
+setpoint at once (``send_now``). ``--loop`` picks the loop: ``locked`` (the default: the grid phase-locked to
+the position's arrival), ``grid`` (the grid running free) or ``triggered`` (``control.tick_on_telemetry``).
+Latency = the time the SET_POSITION_TARGET_LOCAL_NED carrying a tick's command went out − the kernel's
+arrival stamp of the datagram with the position that tick read (``companion.vehicle.rx_stamps``): the wait
+in the socket, decoding, the compute and the send. The first second (the lock's pull-in) is not counted.
 """
 
 from __future__ import annotations
@@ -115,10 +113,21 @@ def compute_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int) -> dic
             "compute_cpu_ms_p99": round(1e3 * _pct(cpu, 0.99), 3)}
 
 
-def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, grid: bool = False) -> dict[str, Any]:
-    import select
+LOOPS = {
+    "locked": "fixed 10 Hz grid phase-locked to the position's arrival (the default: control.lock_to_telemetry)",
+    "grid": "fixed 10 Hz grid running free (control.lock_to_telemetry = false)",
+    "triggered": "ticks when the position arrives (control.tick_on_telemetry)",
+}
+
+
+def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, loop: str = "locked") -> dict[str, Any]:
+    """Telemetry-to-setpoint latency through the companion's own loop (``FixedRateLoop``, real clock) in
+    one of ``LOOPS``, against an in-process vehicle model streaming GLOBAL_POSITION_INT at 10 Hz."""
+    import asyncio
     import socket
 
+    from companion.node.clock import ScaledClock
+    from companion.node.loop import FixedRateLoop
     from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink
     from sitl_mock import SimConfig, Simulator, VehicleConfig
 
@@ -128,11 +137,13 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, grid: 
     sim = Simulator([VehicleConfig(instance=0, autopilot="px4", target_port=port, local_port=0)],
                     SimConfig(speed=1.0, control_port=0))
     nbrs = neighbours_of(core, sc, rank)
-    lat, ages = [], []
+    lat: list[float] = []
     with sim:
         link = VehicleLink(LinkConfig(f"udpin://127.0.0.1:{port}", origin=GeodeticOrigin(47.397742, 8.545594, 488.0),
                                       poll_interval_s=0.15)).open(timeout_s=10.0)  # as the companion
         try:
+            if not link.receive_stamps:
+                raise SystemExit("this machine gives no kernel receive stamps: latency not measurable here")
             streamer = link.streamer
             raw_send = streamer._send
             sent_at: list[float] = []
@@ -143,49 +154,58 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, grid: 
 
             streamer._send = send
             streamer.start()
-            fd = link.fileno()
-            assert fd is not None
-            period = 0.1
-            prev = time.monotonic()
-            seen = link.position_updates
-            for k in range(ticks):
-                arrived: float | None = None
-                if grid:
-                    prev += period
-                    time.sleep(max(0.0, prev - time.monotonic()))
-                    link.drain()
-                else:
-                    time.sleep(max(0.0, prev + 0.75 * period - time.monotonic()))
-                    deadline = prev + 1.5 * period
-                    while link.position_updates == seen and time.monotonic() < deadline:
-                        r, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
-                        t_ready = time.monotonic()
-                        if r and link.drain() and link.position_updates != seen:
-                            arrived = t_ready
-                    prev = time.monotonic()
-                seen = link.position_updates
+            runner = FixedRateLoop(ScaledClock(), 10.0)
+            used: list[float | None] = [None]
+            trigger = None
+
+            def tick(now: float, dt: float) -> None:  # what CompanionApp._tick does, in the same order
+                link.drain()
                 st = link.state()
-                if st.position_time_s is None:
-                    continue
-                ages.append(time.monotonic() - st.position_time_s)
+                used[0] = st.position_rx_s
+                k = runner.stats.ticks
                 rb = readback(sc, rank, k)
                 core.footprint(rb.camera_state())
                 core.step(rb, nbrs, 0.1)
                 n = len(sent_at)
-                # what link.set_velocity(..., send_now=True) does in control (here without a mode switch)
-                streamer.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5)
+                streamer.set_velocity(0.0, 0.0, 0.0, 0.0, validity_s=0.5)  # link.set_velocity(send_now=True)
                 streamer.send_now()
-                if arrived is not None and len(sent_at) > n:
-                    lat.append(sent_at[n] - arrived)
-                elif grid and len(sent_at) > n:
-                    lat.append(sent_at[n] - st.position_time_s)  # from decode: the socket wait is on top
+                if st.position_rx_s is not None and len(sent_at) > n and k >= 10:  # 1 s to lock
+                    lat.append(sent_at[n] - st.position_rx_s)
+
+            async def main() -> None:
+                nonlocal trigger
+                stop = asyncio.Event()
+                trigger = asyncio.Event() if loop == "triggered" else None
+                fd = link.fileno()
+                assert fd is not None
+                seen = [link.position_updates]
+
+                def arm(on: bool) -> None:
+                    aloop = asyncio.get_running_loop()
+                    if on:
+                        aloop.add_reader(fd, readable)
+                    else:
+                        aloop.remove_reader(fd)
+
+                def readable() -> None:
+                    link.drain()
+                    if link.position_updates != seen[0] and trigger is not None:
+                        seen[0] = link.position_updates
+                        trigger.set()
+
+                def arrival() -> float | None:
+                    return used[0]  # ScaledClock(1) is time.monotonic(): no conversion
+
+                await runner.run(tick, stop, max_ticks=ticks + 10, trigger=trigger, arm=arm,
+                                 phase=arrival if loop == "locked" else None)
+
+            asyncio.run(main())
             time.sleep(0.2)
         finally:
             link.close()
-    return {"latency_ms_median": round(1e3 * statistics.median(lat), 2),
-            "latency_ms_p99": round(1e3 * _pct(lat, 0.99), 2), "latency_samples": len(lat),
-            "telemetry_age_at_tick_ms_median": round(1e3 * statistics.median(ages), 2),
-            "dropped_frames": link.dropped}
+    return {"loop": LOOPS[loop], "latency_ms_median": round(1e3 * statistics.median(lat), 2),
+            "latency_ms_p99": round(1e3 * _pct(lat, 0.99), 2), "latency_ms_max": round(1e3 * max(lat), 2),
+            "latency_samples": len(lat), "dropped_frames": link.dropped}
 
 
 def main() -> None:
@@ -193,7 +213,8 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=300)
     parser.add_argument("--drones", type=int, default=16)
     parser.add_argument("--no-latency", action="store_true")
-    parser.add_argument("--grid", action="store_true", help="latency of the fixed-grid loop (the old design)")
+    parser.add_argument("--loop", choices=sorted(LOOPS), default="locked",
+                        help="the control loop measured: " + "; ".join(f"{k}: {v}" for k, v in LOOPS.items()))
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,8 +223,7 @@ def main() -> None:
                                              f"{platform.python_version()}", "drones": args.drones}
         result.update(compute_bench(core, sc, rank, args.ticks))
         if not args.no_latency:
-            result.update(latency_bench(core, sc, rank, args.ticks, grid=args.grid))
-            result["loop"] = "grid (socket drained by the tick)" if args.grid else "triggered by telemetry"
+            result.update(latency_bench(core, sc, rank, args.ticks, args.loop))
     print(json.dumps(result))
 
 

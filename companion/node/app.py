@@ -79,6 +79,7 @@ class CompanionApp:
         self._aloop: asyncio.AbstractEventLoop | None = None
         self._last_outage_t: float | None = None  # clock time of the last tick that saw an outage
         self._position_age_s = 0.0  # (vehicle) s: how old the position of the last read-back was
+        self._position_rx_s: float | None = None  # time.monotonic() its datagram arrived (None: unstamped)
         self._failsafe_mode: str | None = None  # the autopilot held us after an outage: take control back
         self._lossy: list[Any] = []
         self._telemetry = asyncio.Event()  # new position telemetry: the control loop ticks on it
@@ -222,8 +223,10 @@ class CompanionApp:
             self._set_state(FlightState.READY)
             self._mesh_ok_since = self.clock.now()
             trigger = self._telemetry if c.tick_on_telemetry and self.link.fileno() is not None else None
+            phase = self._position_arrival if c.lock_to_telemetry and self.link.receive_stamps else None
             async with asyncio.TaskGroup() as tg:
-                tg.create_task(self.loop_runner.run(self._tick, stop, trigger=trigger, arm=self._watch_telemetry))
+                tg.create_task(self.loop_runner.run(self._tick, stop, trigger=trigger, arm=self._watch_telemetry,
+                                                    phase=phase))
                 tg.create_task(self._action_worker(stop))
                 tg.create_task(self._zoom_worker(stop))
                 tg.create_task(self._housekeeping(stop))
@@ -231,6 +234,13 @@ class CompanionApp:
         finally:
             self._unwatch_telemetry()  # on the loop thread, before the link closes the socket
             await asyncio.to_thread(self._shutdown)
+
+    def _position_arrival(self) -> float | None:
+        """Clock time at which the position the last tick read reached the socket (the loop's phase lock)."""
+        rx = self._position_rx_s
+        if rx is None:
+            return None
+        return self.clock.now() - (time.monotonic() - rx) * self.config.time_scale
 
     def _watch_telemetry(self, on: bool) -> None:
         """While the loop waits for its next tick: drain MAVLink whenever the socket is readable and trigger
@@ -294,7 +304,9 @@ class CompanionApp:
         st = self.link.state()
         if st.x_m is None or st.position_time_s is None:
             return None, "no position"
-        age = (time.monotonic() - st.position_time_s) * self.config.time_scale
+        # from its arrival at the socket where the kernel stamped it, else from its decoding
+        self._position_rx_s = st.position_rx_s
+        age = (time.monotonic() - (st.position_rx_s or st.position_time_s)) * self.config.time_scale
         self._position_age_s = max(age, 0.0)
         heading = st.heading_rad if st.heading_rad is not None else 0.0
         yaw, pan, tilt = heading, 0.0, 0.0
@@ -392,6 +404,8 @@ class CompanionApp:
                 self.gimbal.set_target(out.pan_target_rad, out.tilt_target_rad)
         # out now, with the gimbal target: telemetry-to-setpoint latency is this tick's compute time
         link.set_velocity(vx, vy, vz, cmd.yaw_rate_rad_s, validity_s=0.5 / k, send_now=True)
+        rx = self._position_rx_s  # real time from the position on the socket to this setpoint on the wire
+        latency_ms = None if rx is None else round(1e3 * (time.monotonic() - rx), 2)
         if "focal" in core.free and self.camera_client is not None:
             self._zoom_target = out.focal_target_mm
             self._zoom_event.set()
@@ -407,7 +421,7 @@ class CompanionApp:
                 neighbours=[list(p) for p in out.neighbours_used], coverage=list(out.coverage_ids),
                 cost_share=self._cost_share,
                 grad_norm=self._grad_norm, limits=sorted(d.active_limits), position_scale=out.position_scale,
-                setpoint_gap_s=link.streamer.max_gap_s * k,
+                setpoint_gap_s=link.streamer.max_gap_s * k, telemetry_to_setpoint_ms=latency_ms,
             )
 
     def _hold_in_place(self, why: str) -> None:
@@ -637,7 +651,9 @@ class CompanionApp:
             self.record.write("stats", t=self.t(), drops=self.node.drops.snapshot(), ticks=stats.ticks,
                               overruns=stats.overruns, setpoint_gap_s=link.streamer.max_gap_s * k,
                               states_superseded=self.node.superseded_states,
-                              states_far_deferred=self.node.far_states_deferred)
+                              states_far_deferred=self.node.far_states_deferred,
+                              phase_error_ms=None if stats.phase_error_s is None
+                              else round(1e3 * stats.phase_error_s, 2))
 
     @property
     def in_control_state(self) -> bool:

@@ -88,6 +88,8 @@ class CompanionConfig:
     mesh_latency_ms: float = 0.0  # [sim] test-only: deliver them this much later (simulated ms)
     #: [control] tick when new position telemetry arrives instead of on a fixed grid (companion.node.loop)
     tick_on_telemetry: bool = False
+    #: [control] keep the fixed grid just after the position telemetry's arrival (companion.node.loop)
+    lock_to_telemetry: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -186,10 +188,11 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         av.done()
 
     gains = ControlGains()
-    tick_on_telemetry = False
+    tick_on_telemetry, lock_to_telemetry = False, True
     cf = top.sub("control")
     if cf is not None:
         tick_on_telemetry = _bool(cf, "tick_on_telemetry", False)
+        lock_to_telemetry = _bool(cf, "lock_to_telemetry", True)
         gains = ControlGains(
             rho=cf.number("rho", gains.rho, positive=True),
             view_angle_gain_per_s=cf.number("view_angle_gain", gains.view_angle_gain_per_s, positive=True),
@@ -260,6 +263,7 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         focal_range_mm=focal_range, flight=flight, keep_footprints_inside=keep_inside, record_path=record_path,
         log_level=log_level, log_format=log_format, time_scale=time_scale, mesh_loss_pct=mesh_loss,
         mesh_latency_ms=mesh_latency, tick_on_telemetry=tick_on_telemetry,
+        lock_to_telemetry=lock_to_telemetry,
     )
 
 

@@ -6,6 +6,14 @@ ends after the next grid point counts as an *overrun*; the loop then skips the m
 of running them back to back. ``stats`` gives the achieved rate and the overruns;
 ``recent_max_interval_s`` the longest recent interval (the companion's barrier plans over it).
 
+With ``phase`` (a callable giving the clock time at which the input the tick just used arrived, e.g. the
+kernel's stamp on the position datagram) the grid is *phase-locked* to that input: after each tick the next
+grid point moves by a bounded step towards ``PHASE_LEAD`` of a period after the arrival, so a loop and a
+telemetry stream at the same rate settle with the tick just after the position, not 0–100 ms after it,
+without any extra wake-up. The grid moves by at most ``PHASE_STEP`` of a period per tick (intervals stay
+within ±10 %), and not at all when the input is missing or older than two periods, or comes at a rate that
+is neither a multiple nor a fraction of the loop's (the grid runs free).
+
 With ``trigger`` (an ``asyncio.Event``, e.g. set when new position telemetry arrives) the loop ticks when
 it is set instead of on a grid: never sooner than ``EARLIEST`` of a period after the previous tick, and at
 ``LATEST`` periods at the latest when nothing triggers (telemetry lost: the tick still runs, sees the stale
@@ -36,6 +44,8 @@ class LoopStats:
     max_interval_s: float = 0.0
     started_s: float | None = None
     last_s: float | None = None
+    #: phase lock: the last tick's offset from where it should be (s; + late), None while not locked
+    phase_error_s: float | None = None
 
     def rate_hz(self) -> float:
         """Achieved tick rate over the run so far (0 before two ticks)."""
@@ -50,6 +60,15 @@ EARLIEST = 0.75
 LATEST = 1.5
 #: ``recent_max_interval_s`` looks back this many ticks (2 s at 10 Hz)
 RECENT_TICKS = 20
+#: phase lock: tick this fraction of a period after the input arrived (room for the input's jitter) ...
+PHASE_LEAD = 0.1
+#: ... closing this share of the offset per tick (low: one late wake-up barely moves the grid) ...
+PHASE_GAIN = 0.3
+#: ... by at most this fraction of a period per tick; and only while the input's arrivals seen at
+#: successive ticks lie a whole number of periods apart, within this fraction of a period (telemetry at 10 Hz
+#: fits a 5, 10 or 20 Hz loop, not a 7 or 15 Hz one, whose ticks would see it at a different age each time)
+PHASE_STEP = 0.1
+COMMENSURATE_TOLERANCE = 0.1
 
 
 class FixedRateLoop:
@@ -62,11 +81,13 @@ class FixedRateLoop:
         self.period_s = 1.0 / rate_hz
         self.stats = LoopStats()
         self._recent: deque[float] = deque(maxlen=RECENT_TICKS)
+        self._arrival_s: float | None = None  # phase lock: the input the previous tick read
+        self._commensurate = True
 
     async def run(
         self, tick: Callable[[float, float], Awaitable[None] | None], stop: asyncio.Event,
         max_ticks: int | None = None, trigger: asyncio.Event | None = None,
-        arm: Callable[[bool], None] | None = None,
+        arm: Callable[[bool], None] | None = None, phase: Callable[[], float | None] | None = None,
     ) -> None:
         if trigger is not None:
             await self._run_triggered(tick, stop, max_ticks, trigger, arm or (lambda on: None))
@@ -87,6 +108,8 @@ class FixedRateLoop:
                 await result
             st = self._count(now, dt)
             next_t += self.period_s
+            if phase is not None:
+                next_t += self._phase_step(now, phase())
             after = self.clock.now()
             if after > next_t:  # overran: skip to the next grid point ahead instead of bursting
                 missed = math.floor((after - next_t) / self.period_s) + 1
@@ -120,6 +143,21 @@ class FixedRateLoop:
             if result is not None:
                 await result
             self._count(now, dt).overruns += int(late)
+
+    def _phase_step(self, tick_s: float, arrived_s: float | None) -> float:
+        """How far (s) to move the next grid point so that ticks come ``PHASE_LEAD`` after the input."""
+        p = self.period_s
+        age = None if arrived_s is None else tick_s - arrived_s
+        if arrived_s is not None and self._arrival_s is not None and arrived_s > self._arrival_s:
+            periods = (arrived_s - self._arrival_s) / p  # a whole number of periods if the rates fit together
+            self._commensurate = abs(periods - round(periods)) <= COMMENSURATE_TOLERANCE
+        self._arrival_s = arrived_s
+        if age is None or not 0.0 <= age < 2.0 * p or not self._commensurate:
+            self.stats.phase_error_s = None  # nothing recent to lock to, or a rate no grid fits: runs free
+            return 0.0
+        error = (age - PHASE_LEAD * p + 0.5 * p) % p - 0.5 * p  # the input comes every period: wrap
+        self.stats.phase_error_s = error
+        return max(-PHASE_STEP * p, min(PHASE_STEP * p, -PHASE_GAIN * error))
 
     def _count(self, now: float, dt: float) -> LoopStats:
         """Book one tick that started at ``now``, ``dt`` after the previous one."""

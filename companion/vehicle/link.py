@@ -49,6 +49,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from companion.vehicle import rx_stamps
 from companion.vehicle.autopilot import Autopilot, autopilot_for
 from companion.vehicle.commands import CommandSender, MessageWaiters
 from companion.vehicle.connection import ConnectionSpec, parse_connection_string
@@ -72,6 +73,7 @@ MAV_CMD_REQUEST_MESSAGE = 512
 #: with at least this share of the vehicle's frames lost the link counts as lossy (``VehicleLink.lossy``):
 #: loss is usually alike both ways on a radio or a congested link
 LOSSY_LINK_FRACTION = 0.05
+UDP_MAX_DATAGRAM = 65535  # as pymavlink's mavudp reads
 
 #: Telemetry requested at start-up (message name -> Hz; 0 turns a stream off on this link). PX4 and
 #: ArduPilot set rates per MAVLink instance (channel), so what is turned off here is off only on the
@@ -159,6 +161,8 @@ class VehicleLink:
         self._drop_ids: set[int] = set()
         self.dropped = 0  # frames dropped unparsed (drop_messages)
         self.position_updates = 0  # GLOBAL_POSITION_INT messages from our autopilot (a new fix for a tick)
+        self.receive_stamps = False  # datagrams carry the kernel's arrival time (UDP on Linux; rx_stamps)
+        self._rx_realtime_s: float | None = None  # arrival (CLOCK_REALTIME) of the datagram read last
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
@@ -586,10 +590,13 @@ class VehicleLink:
                 )
 
     def _install_filter(self, mavutil: Any) -> None:
-        """Drop unwanted frames by message id before pymavlink parses them (UDP: one frame per datagram).
+        """Read UDP datagrams ourselves: kernel-stamped on arrival, and unwanted ones dropped by message id
+        before pymavlink parses them (UDP: one frame per datagram).
 
         A peek costs ~1 µs; decoding a frame ~20 µs (``../shared/notes/scale.md``). Only a datagram that is
-        exactly one MAVLink 1/2 frame of a dropped id is discarded; anything else goes to the parser.
+        exactly one MAVLink 1/2 frame of a dropped id is discarded; anything else goes to the parser. The
+        arrival stamp (``rx_stamps``) is kept for the datagram handed on; ``_handle`` gives it to a position.
+        This replaces ``mavudp.recv`` and repeats its bookkeeping of the peers a ``udpin`` link answers.
         """
         conn = self._conn
         if not isinstance(conn, mavutil.mavudp):
@@ -598,12 +605,31 @@ class VehicleLink:
             mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None)
             if mid is not None:
                 self._drop_ids.add(int(mid))
-        raw_recv = conn.recv
         drop = self._drop_ids
+        sock = conn.port
+        self.receive_stamps = rx_stamps.enable(sock)
+        raw_recv = conn.recv
+        stamped = self.receive_stamps
+
+        def receive() -> bytes:
+            if not stamped:
+                return bytes(raw_recv(None) or b"")
+            try:
+                data, address, self._rx_realtime_s = rx_stamps.recv_stamped(sock, UDP_MAX_DATAGRAM)
+            except BlockingIOError:
+                return b""
+            except ConnectionRefusedError:  # an ICMP error from an earlier send, as mavudp.recv ignores it
+                return b""
+            if conn.udp_server:
+                conn.clients.add(address)
+                conn.clients_last_alive[address] = time.time()
+            elif conn.broadcast:
+                conn.last_address = address
+            return data
 
         def recv(n: int | None = None) -> Any:
             for _ in range(1000):  # bounded: at most this many dropped datagrams per call
-                data = raw_recv(n)
+                data = receive()
                 frame = _single_frame(data) if drop and data else None
                 if frame is None or frame[0] not in drop:
                     return data
@@ -714,8 +740,11 @@ class VehicleLink:
         self._loss.observe(msg.get_srcComponent(), msg.get_seq())
         from_autopilot = msg.get_srcComponent() == self.config.autopilot_component
         if mtype != "HEARTBEAT" or from_autopilot:
+            received_s = None
+            if mtype == "GLOBAL_POSITION_INT" and self._rx_realtime_s is not None:
+                received_s = rx_stamps.to_monotonic(self._rx_realtime_s)
             with self._state_lock:
-                self._tracker.update(msg)
+                self._tracker.update(msg, received_s)
         if mtype == "HEARTBEAT" and from_autopilot:
             self._watch_mode()
         elif mtype == "GLOBAL_POSITION_INT":

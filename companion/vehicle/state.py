@@ -63,6 +63,9 @@ class VehicleState:
     gps_fix_type: int = 0
     satellites_visible: int = 0
     position_time_s: float | None = None  # time.monotonic() of the last GLOBAL_POSITION_INT
+    #: time.monotonic() at which the datagram carrying it reached the socket (the kernel's stamp); None on
+    #: links without stamps (serial, TCP)
+    position_rx_s: float | None = None
 
     @property
     def has_position(self) -> bool:
@@ -165,8 +168,9 @@ class StateTracker:
         """The current state as a frozen value."""
         return VehicleState(**self._v)
 
-    def update(self, msg: Any) -> None:
-        """Fold one decoded pymavlink message in (unknown types are ignored)."""
+    def update(self, msg: Any, received_s: float | None = None) -> None:
+        """Fold one decoded pymavlink message in (unknown types are ignored); ``received_s`` is when it
+        reached the socket (``time.monotonic()``), if known."""
         t = msg.get_type()
         now = self._clock()
         v = self._v
@@ -184,6 +188,7 @@ class StateTracker:
                 vy_m_s=vn,
                 vz_m_s=vu,
                 position_time_s=now,
+                position_rx_s=received_s,
             )
             if v.get("heading_rad") is None and msg.hdg != 65535:
                 v["heading_rad"] = wrap_pi(math.radians(msg.hdg * 0.01))

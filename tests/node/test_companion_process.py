@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import socket
+import statistics
 import subprocess
 import time
 from collections.abc import Iterator
@@ -120,3 +121,9 @@ def test_start_cover_refuse_bad_map_and_shut_down_holding(stack: dict) -> None:
     assert len(ticks) > 20 and all(len(t["own"]) == 7 for t in ticks)
     # state comes from read-back: the recorded x rises as the vehicle flies
     assert ticks[-1]["own"][0] > ticks[0]["own"][0]
+    # the grid locked onto the position telemetry: each setpoint left a few ms after the position it answers
+    # reached the socket (at --speed 2 the lead is 5 ms; a free grid is anywhere in 0–50 ms)
+    stats = [r for r in recs if r["type"] == "stats"]
+    assert stats[-1]["phase_error_ms"] is not None and abs(stats[-1]["phase_error_ms"]) < 10.0, stats[-1]
+    latencies = [t["telemetry_to_setpoint_ms"] for t in ticks[len(ticks) // 2:]]
+    assert statistics.median(latencies) < 20.0, latencies

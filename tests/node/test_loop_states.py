@@ -166,3 +166,17 @@ def test_tick_on_telemetry_is_off_unless_configured() -> None:
     on = good_config()
     on["control"] = {"tick_on_telemetry": True}
     assert parse_config(on, "d.toml").tick_on_telemetry
+
+
+def test_the_grid_locks_to_telemetry_unless_configured_off() -> None:
+    from companion.node.config import ConfigError, parse_config
+    from tests.node.helpers import good_config
+
+    assert parse_config(good_config(), "d.toml").lock_to_telemetry
+    off = good_config()
+    off["control"] = {"lock_to_telemetry": False}
+    assert not parse_config(off, "d.toml").lock_to_telemetry
+    bad = good_config()
+    bad["control"] = {"lock_to_telemetry": "yes"}
+    with pytest.raises(ConfigError, match="lock_to_telemetry"):
+        parse_config(bad, "d.toml")

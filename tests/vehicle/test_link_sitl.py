@@ -57,7 +57,11 @@ def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> No
         time.sleep(1.5)
         link.drain()
         assert link.dropped == dropped  # ~15 a second each while they were on
-        assert link.state().has_position  # GLOBAL_POSITION_INT still comes
+        s = link.state()
+        assert s.has_position  # GLOBAL_POSITION_INT still comes
+        # read by our own receive, which keeps the kernel's arrival stamp for the position
+        assert link.receive_stamps and s.position_rx_s is not None and s.position_time_s is not None
+        assert 0.0 <= s.position_time_s - s.position_rx_s < 0.5
 
 
 @pytest.mark.timeout(60)
