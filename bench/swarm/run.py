@@ -150,7 +150,11 @@ def run_once(n: int, window_s: float, speed: float, start_timeout_s: float,
     try:
         summary = json.loads(out)
         drones = summary["drones"]
-        result["max_setpoint_gap_s"] = max(float(d["max_setpoint_gap_s"]) for d in drones)
+        gaps = [float(d["max_setpoint_gap_s"]) for d in drones]
+        result["max_setpoint_gap_s"] = max(gaps)
+        # the worst drone is one sample of a tail; these say how the swarm as a whole fared
+        result["setpoint_gap_s_drone_median"] = round(statistics.median(gaps), 4)
+        result["drones_with_gap_over_0_3_s"] = sum(g > 0.3 for g in gaps)
         result["violations"] = len(summary.get("violations", []))
         result["sim_speed"] = summary.get("speed")
     except (ValueError, KeyError):

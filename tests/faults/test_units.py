@@ -38,13 +38,15 @@ class FakeLink:
         self.in_control = True
         self.commands: list[tuple[float, float, float, float]] = []
         self.streamer = SimpleNamespace(max_gap_s=0.05, lossy=False)
+        self.receive_stamps = True
         self.lossy = False  # frames lost on the way from the vehicle (VehicleLink.lossy)
         self.autopilot = SimpleNamespace(hold_mode="AUTO_LOITER")
         self.position_updates = 0
         self.sent_now = 0  # commands the tick sent at once (send_now) rather than left to the streamer
 
     def state(self) -> SimpleNamespace:
-        return SimpleNamespace(**self.values, position_time_s=time.monotonic() - self.position_age_s)
+        at = time.monotonic() - self.position_age_s  # received and decoded at once (a stamped UDP link)
+        return SimpleNamespace(**self.values, position_time_s=at, position_rx_s=at)
 
     def health(self) -> SimpleNamespace:
         return SimpleNamespace(connected=self.connected, heartbeat_age_s=0.1)
