@@ -71,6 +71,9 @@ BATCHES_HELD = 16
 #: a far neighbour's footprint box stays at least this far from ours (m) before its states are deferred:
 #: room for a gimbal swing (an overlap missed for under ``quiet_after_s`` costs coverage, not safety)
 FAR_FOOTPRINT_MARGIN_M = 20.0
+#: ... and its held state is younger than ``quiet_after_s`` by at least this (s): still fresh for the queries
+#: that follow the drain (a slow tick's drains come up to ``quiet_after_s`` apart, and each may defer it)
+FAR_FRESHNESS_MARGIN_S = 0.1
 
 
 def new_boot_id() -> int:
@@ -241,16 +244,20 @@ class DroneMeshNode:
         return len(samples)
 
     def _far_ids(self, now: float, interval_s: float) -> set[int]:
-        """Far neighbours whose held state will still be fresh at the next drain, if it comes as long
-        after this one as this one after the last (``interval_s``, scaled seconds): a deferred drone
-        never leaves the coverage set's freshness because of the deferral."""
+        """Far neighbours whose held state is fresh now (by ``FAR_FRESHNESS_MARGIN_S`` at least) and whose
+        drone stays out of reach for ``quiet_after_s`` plus the interval since the last drain
+        (``interval_s``, scaled seconds): the queries right after this drain see it fresh, and the first
+        drain that finds it older is not allowed to defer it again. The travel bound covers both drones'
+        moves since their held states (each younger than ``quiet_after_s``) and until the next drain, if
+        that comes as long after this one as this one after the last."""
         own, quiet = self.last_state, self.cfg.quiet_after_s
         if self.far_clearance_m is None or own is None or interval_s >= quiet:
             return set()
-        if (now - own.t) * self.cfg.time_scale > quiet - interval_s:
+        if (now - own.t) * self.cfg.time_scale > quiet - FAR_FRESHNESS_MARGIN_S:
             return set()  # without a recent own state we do not know what is far
         return self.neighbours.far_ids(own, now, self.far_clearance_m, FAR_FOOTPRINT_MARGIN_M,
-                                       younger_than_s=quiet - interval_s, travel_s=quiet + interval_s)
+                                       younger_than_s=quiet - FAR_FRESHNESS_MARGIN_S,
+                                       travel_s=quiet + interval_s)
 
     def _next_seq(self) -> int:
         with self._seq_lock:

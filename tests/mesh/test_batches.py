@@ -108,11 +108,13 @@ def _publish_own(node: DroneMeshNode) -> None:
 
 @pytest.mark.integration
 @pytest.mark.timeout(60)
-def test_a_far_neighbour_is_opened_only_as_often_as_it_must_to_stay_fresh() -> None:
+@pytest.mark.parametrize(("drain_every_s", "drains"), [(0.1, 20), (0.6, 6)])
+def test_a_far_neighbour_is_opened_only_as_often_as_it_must_to_stay_fresh(drain_every_s: float, drains: int) -> None:
     """With ``far_clearance_m``, a batched state of a drone far from us (position and footprint) is not
-    opened while the held one will still be fresh at the next drain (``far_states_deferred``); a near
-    one always is. Drained every 0.1 s, the far drone's held state is renewed before it is
-    ``quiet_after_s`` old, so it never drops out of the coverage set's freshness."""
+    opened while the held one is still fresh enough (``far_states_deferred``); a near one always is. The far
+    drone's held state is renewed before it is ``quiet_after_s`` old, so it never drops out of the coverage
+    set's freshness: drained every 0.1 s (a 10 Hz tick), and every 0.6 s (a starved one, as at 64 drones on
+    two cores, where the deferral used to stop altogether)."""
     with _batching_router("f", far_clearance_m=25.0) as (sw, node, raw):
         _publish_own(node)
         node.drain_states()
@@ -129,17 +131,21 @@ def test_a_far_neighbour_is_opened_only_as_often_as_it_must_to_stay_fresh() -> N
         put(6, 30.0, 1)  # 30 m: within 25 m once both could close in at 5 m/s for a second
         assert wait_until(lambda: node.drain_states() >= 0 and held(5) == (1, True) and held(6) == (1, True), 5)
         seen_5, seen_6 = [], []
-        for seq in range(2, 22):  # 2 s: a state of each every 0.1 s, a drain after each
+        seq = 1
+        for _ in range(drains):  # a state of each every 0.1 s (as the batches come), a drain every drain_every_s
             _publish_own(node)
-            put(5, 500.0, seq)
-            put(6, 30.0, seq)
-            time.sleep(0.1)
+            for _ in range(round(drain_every_s / 0.1)):
+                seq += 1
+                put(5, 500.0, seq)
+                put(6, 30.0, seq)
+                time.sleep(0.1)
             node.drain_states()
             seen_5.append(held(5))
             seen_6.append(held(6))
         assert all(h is not None and h[1] for h in seen_5), seen_5  # always fresh
-        assert len({h[0] for h in seen_5 if h}) in range(2, 6), seen_5  # renewed, but only every ≈ 0.9 s
-        assert len({h[0] for h in seen_6 if h}) >= 15, seen_6  # the near one: every batch
+        renewals_5 = len({h[0] for h in seen_5 if h})
+        assert 2 <= renewals_5 <= drains * drain_every_s / 0.8 + 1, seen_5  # renewed, but only every ≈ 0.9 s
+        assert len({h[0] for h in seen_6 if h}) == drains, seen_6  # the near one: at every drain
         assert node.far_states_deferred >= 10
         assert node.drops.snapshot() == {}
 
