@@ -1,6 +1,6 @@
 """Profile a companion inside a running ``ptzcov sim`` swarm: where its CPU goes, by thread and function.
 
-    python bench/profile/run.py [--drones 32] [--drone 12] [--seconds 20] [--rate 200] [--keep]
+    python bench/profile/run.py [--drones 32] [--drone 12] [--seconds 20] [--rate 200] [--rate-hz 10] [--keep]
 
 Starts the swarm bench's grid scenario (``bench/swarm/scenario.py``) with ``ptzcov sim --no-stop`` on
 free ports, waits until every companion writes covering ticks, then, over the same ``--seconds``:
@@ -108,6 +108,8 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=40, help="functions to list")
     parser.add_argument("--start-timeout", type=float, default=150.0)
     parser.add_argument("--keep", action="store_true", help="keep the run directory")
+    parser.add_argument("--rate-hz", type=float, default=None,
+                        help="control rate of every companion (default: the scenario's, 10 Hz)")
     args = parser.parse_args()
     n = args.drones
     target = args.drone or (n + 1) // 2
@@ -118,7 +120,7 @@ def main() -> None:
             "--duration", "100000", "--base-port", str(free_udp_block(n)),
             "--local-port-base", str(free_udp_block(n)), "--gcs-port", "0",
             "--mesh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--run-dir", str(run_dir / "run"),
-            "--sitl-param", "MPC_TKO_SPEED=3"]
+            "--sitl-param", "MPC_TKO_SPEED=3"] + (["--rate-hz", f"{args.rate_hz:g}"] if args.rate_hz else [])
     sim = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     records = run_dir / "run" / "records"
     report: list[str] = []

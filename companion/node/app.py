@@ -33,6 +33,7 @@ from companion.coverage.camera import CameraSpec
 from companion.coverage.view_angle import AngleReference
 from companion.node.clock import Clock, ScaledClock
 from companion.node.config import CompanionConfig
+from companion.node.governor import RateChange, RateGovernor
 from companion.node.loop import FixedRateLoop
 from companion.node.states import IN_CONTROL, FlightState, accept, stagger_altitude_m, status_mode
 from companion.node.tick import ControlCore, MapRefused, ReadBack, mesh_to_controller_neighbour, parse_operator_map
@@ -64,7 +65,11 @@ class CompanionApp:
         self.node: Any = None
         self.core: ControlCore | None = None
         self.record: RecordWriter | None = None
-        self.loop_runner = FixedRateLoop(self.clock, config.gains.rate_hz)
+        rate = config.gains.rate_hz
+        governor = (RateGovernor(rate, config.min_rate_hz)
+                    if config.adaptive_rate and not config.tick_on_telemetry else None)
+        self.loop_runner = FixedRateLoop(self.clock, rate, governor=governor, on_rate_change=self._on_rate_change,
+                                         setpoint_gap=self._recent_setpoint_gap_s)
         self._actions: asyncio.Queue[tuple[str, Any]] = asyncio.Queue()
         self._busy = False
         self._zoom_target: float | None = None
@@ -389,9 +394,11 @@ class CompanionApp:
             for n in node.neighbours.avoidance_neighbours((rb.x_m, rb.y_m, rb.z_m), av.R_m, hlc, av.distance):
                 if n.drone_id not in ids:
                     nbrs.append(mesh_to_controller_neighbour(n, False))
-        # the command stands until the next tick, which on a loaded machine may come as late as the recent
-        # worst, and it acts on a position already this old: the barrier and the fence plan over both
-        horizon = max(dt, self.loop_runner.recent_max_interval_s) + self._position_age_s
+        # the command stands until the next tick, a period away (longer once the governor has slowed the
+        # loop), which on a loaded machine may come as late as the recent worst, and it acts on a position
+        # already this old: the barrier and the fence plan over both
+        loop = self.loop_runner
+        horizon = max(dt, loop.period_s, loop.recent_max_interval_s) + self._position_age_s
         out = core.step(rb, nbrs, dt, horizon)
         if out.newly_stuck:
             self._event("gimbal_stuck", f"{', '.join(out.newly_stuck)} not following commands: covering with "
@@ -403,7 +410,7 @@ class CompanionApp:
             with contextlib.suppress(Exception):
                 self.gimbal.set_target(out.pan_target_rad, out.tilt_target_rad)
         # out now, with the gimbal target: telemetry-to-setpoint latency is this tick's compute time
-        link.set_velocity(vx, vy, vz, cmd.yaw_rate_rad_s, validity_s=0.5 / k, send_now=True)
+        link.set_velocity(vx, vy, vz, cmd.yaw_rate_rad_s, validity_s=self._command_validity_s(), send_now=True)
         rx = self._position_rx_s  # real time from the position on the socket to this setpoint on the wire
         latency_ms = None if rx is None else round(1e3 * (time.monotonic() - rx), 2)
         if "focal" in core.free and self.camera_client is not None:
@@ -423,6 +430,28 @@ class CompanionApp:
                 grad_norm=self._grad_norm, limits=sorted(d.active_limits), position_scale=out.position_scale,
                 setpoint_gap_s=link.streamer.max_gap_s * k, telemetry_to_setpoint_ms=latency_ms,
             )
+
+    def _command_validity_s(self) -> float:
+        """How long a tick's velocity command stands (wall s): 0.5 s of the vehicle's time, or 1.5 control
+        periods once the governor has slowed the loop below 3 Hz (so that a tick on time never finds the
+        previous command expired and the vehicle stopping in between)."""
+        return max(0.5, 1.5 * self.loop_runner.period_s) / self.config.time_scale
+
+    def _recent_setpoint_gap_s(self) -> float:
+        """The setpoint stream's largest gap since the last call (vehicle s), for the governor."""
+        if self.link is None:
+            return 0.0
+        return float(self.link.streamer.take_recent_max_gap_s()) * self.config.time_scale
+
+    def _on_rate_change(self, change: RateChange) -> None:
+        """The governor moved the tick rate: the reader thread and the records follow."""
+        log.warning("tick rate %.3g -> %.3g Hz (%s)", change.from_hz, change.to_hz, change.reason,
+                    extra={"event": "tick_rate", "from_hz": change.from_hz, "to_hz": change.to_hz})
+        if self.record is not None:
+            self.record.write("event", t=self.t(), event="tick_rate",
+                              detail=f"{change.from_hz:.3g} -> {change.to_hz:.3g} Hz ({change.reason})")
+        if self.link is not None:
+            self.link.set_poll_interval(1.5 * self.loop_runner.period_s / self.config.time_scale)
 
     def _hold_in_place(self, why: str) -> None:
         """Inputs lost while in control: zero velocity (the stream keeps going), say so once."""
@@ -445,7 +474,7 @@ class CompanionApp:
             self._actions.put_nowait(("handover", then))
             return
         vz = max(-lim, min(lim, 0.8 * err))
-        self.link.set_velocity(0.0, 0.0, vz, 0.0, validity_s=0.5 / self.config.time_scale, send_now=True)
+        self.link.set_velocity(0.0, 0.0, vz, 0.0, validity_s=self._command_validity_s(), send_now=True)
 
     # ------------------------------------------------------------------ mesh events (in the loop)
     def _on_mesh_event(self, ev: Any) -> None:
@@ -644,12 +673,14 @@ class CompanionApp:
             gradient_norm=self._grad_norm, config_version=None if running is None else running.version,
             link={"mavlink_age_s": (h.heartbeat_age_s or 0.0) * k, "connected": float(h.connected),
                   "setpoint_gap_s": link.streamer.max_gap_s * k, "tick_rate_hz": stats.rate_hz(),
+                  "tick_rate_target_hz": 1.0 / self.loop_runner.period_s,
                   "overruns": float(stats.overruns), "in_control": float(link.in_control),
                   "gimbal_stuck": float(bool(self.core is not None and self.core.stuck))},
         )
         if self.record is not None:  # per-reason drop counts and loop health, for tests and the soak bench
             self.record.write("stats", t=self.t(), drops=self.node.drops.snapshot(), ticks=stats.ticks,
                               overruns=stats.overruns, setpoint_gap_s=link.streamer.max_gap_s * k,
+                              tick_rate_target_hz=round(1.0 / self.loop_runner.period_s, 3),
                               states_superseded=self.node.superseded_states,
                               states_far_deferred=self.node.far_states_deferred,
                               phase_error_ms=None if stats.phase_error_s is None

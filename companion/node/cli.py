@@ -35,7 +35,12 @@ def companion_command(config_path: Path, check: bool) -> None:
         click.echo(f"{config_path}: ok (drone {config.drone_id}, swarm {config.swarm})")
         return
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    sys.setswitchinterval(0.001)  # let the setpoint thread in quickly while the loop computes (GIL)
+    # A thread waiting for the GIL asks for it after this long. 1 ms let the setpoint thread in sooner while
+    # the tick computed, but on a saturated machine every waiter then wakes each millisecond only to find
+    # the holder preempted: 64 companions on two cores ticked 35 % slower than with 20 ms
+    # (docs/benchmarks.md, step 8). The tick computes for about a millisecond, so 20 ms costs an idle
+    # machine nothing.
+    sys.setswitchinterval(0.02)
     from companion.node.app import CompanionApp
     from companion.node.logs import setup_logging
 

@@ -90,6 +90,10 @@ class CompanionConfig:
     tick_on_telemetry: bool = False
     #: [control] keep the fixed grid just after the position telemetry's arrival (companion.node.loop)
     lock_to_telemetry: bool = True
+    #: [control] step the tick rate down (to whole fractions of rate_hz, not below min_rate_hz) while the
+    #: loop keeps overrunning, and back up once it has room (companion.node.governor)
+    adaptive_rate: bool = True
+    min_rate_hz: float = 2.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -188,11 +192,13 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         av.done()
 
     gains = ControlGains()
-    tick_on_telemetry, lock_to_telemetry = False, True
+    tick_on_telemetry, lock_to_telemetry, adaptive_rate, min_rate_hz = False, True, True, 2.0
     cf = top.sub("control")
     if cf is not None:
         tick_on_telemetry = _bool(cf, "tick_on_telemetry", False)
         lock_to_telemetry = _bool(cf, "lock_to_telemetry", True)
+        adaptive_rate = _bool(cf, "adaptive_rate", True)
+        min_rate_hz = cf.number("min_rate_hz", None, minimum=1.0, maximum=50.0)
         gains = ControlGains(
             rho=cf.number("rho", gains.rho, positive=True),
             view_angle_gain_per_s=cf.number("view_angle_gain", gains.view_angle_gain_per_s, positive=True),
@@ -200,7 +206,12 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
             rate_hz=cf.number("rate_hz", gains.rate_hz, minimum=1.0, maximum=50.0),
             response_time_s=cf.number("response_time_s", gains.response_time_s, minimum=0.0),
         )
+        if min_rate_hz is None:
+            min_rate_hz = min(2.0, gains.rate_hz)
+        elif min_rate_hz > gains.rate_hz:
+            raise cf.fail("min_rate_hz", f"{min_rate_hz} Hz is above rate_hz ({gains.rate_hz} Hz)")
         cf.done()
+    min_rate_hz = min(min_rate_hz, gains.rate_hz)
 
     camera = None
     focal_range = limits.focal_mm
@@ -263,7 +274,7 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         focal_range_mm=focal_range, flight=flight, keep_footprints_inside=keep_inside, record_path=record_path,
         log_level=log_level, log_format=log_format, time_scale=time_scale, mesh_loss_pct=mesh_loss,
         mesh_latency_ms=mesh_latency, tick_on_telemetry=tick_on_telemetry,
-        lock_to_telemetry=lock_to_telemetry,
+        lock_to_telemetry=lock_to_telemetry, adaptive_rate=adaptive_rate, min_rate_hz=min_rate_hz,
     )
 
 

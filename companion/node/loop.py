@@ -14,6 +14,10 @@ without any extra wake-up. The grid moves by at most ``PHASE_STEP`` of a period 
 within ±10 %), and not at all when the input is missing or older than two periods, or comes at a rate that
 is neither a multiple nor a fraction of the loop's (the grid runs free).
 
+With a ``governor`` (``companion.node.governor.RateGovernor``) the grid loop steps its rate down when its
+ticks keep coming late (or ``setpoint_gap`` reports a hole in the setpoint stream) and back up when it has
+room again; ``on_rate_change`` hears of each change.
+
 With ``trigger`` (an ``asyncio.Event``, e.g. set when new position telemetry arrives) the loop ticks when
 it is set instead of on a grid: never sooner than ``EARLIEST`` of a period after the previous tick, and at
 ``LATEST`` periods at the latest when nothing triggers (telemetry lost: the tick still runs, sees the stale
@@ -33,6 +37,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
 from companion.node.clock import Clock
+from companion.node.governor import RateChange, RateGovernor
 
 
 @dataclass
@@ -69,16 +74,26 @@ PHASE_GAIN = 0.3
 #: fits a 5, 10 or 20 Hz loop, not a 7 or 15 Hz one, whose ticks would see it at a different age each time)
 PHASE_STEP = 0.1
 COMMENSURATE_TOLERANCE = 0.1
+#: governor: a tick that starts this fraction of a period after its grid point is late (the process waited
+#: for a CPU), as is one that ends after the next grid point (an overrun)
+LATE_START = 0.5
 
 
 class FixedRateLoop:
     """Runs ``tick(now_s, dt_s)`` at ``rate_hz`` of ``clock`` until ``stop`` is set (or ``max_ticks``)."""
 
-    def __init__(self, clock: Clock, rate_hz: float) -> None:
+    def __init__(self, clock: Clock, rate_hz: float, governor: RateGovernor | None = None,
+                 on_rate_change: Callable[[RateChange], None] | None = None,
+                 setpoint_gap: Callable[[], float] | None = None) -> None:
         if not 0 < rate_hz <= 1000:
             raise ValueError("rate_hz must be in (0, 1000]")
+        if governor is not None and governor.nominal_hz != rate_hz:
+            raise ValueError("the governor's nominal rate must be the loop's")
         self.clock = clock
         self.period_s = 1.0 / rate_hz
+        self.governor = governor
+        self._on_rate_change = on_rate_change
+        self._setpoint_gap = setpoint_gap  # the governor's: the largest setpoint gap since the last call
         self.stats = LoopStats()
         self._recent: deque[float] = deque(maxlen=RECENT_TICKS)
         self._arrival_s: float | None = None  # phase lock: the input the previous tick read
@@ -101,6 +116,7 @@ class FixedRateLoop:
             if stop.is_set():
                 break
             now = self.clock.now()
+            woke_late = now - next_t > LATE_START * self.period_s
             dt = now - previous
             previous = now
             result = tick(now, dt)
@@ -111,6 +127,16 @@ class FixedRateLoop:
             if phase is not None:
                 next_t += self._phase_step(now, phase())
             after = self.clock.now()
+            if self.governor is not None:
+                gap = self._setpoint_gap() if self._setpoint_gap is not None else 0.0
+                change = self.governor.observe(now, after - now, late=woke_late or after > next_t,
+                                               setpoint_gap_s=gap)
+                if change is not None:
+                    self.period_s = self.governor.period_s
+                    next_t = now + self.period_s
+                    self._arrival_s, self._commensurate = None, True  # the phase lock starts afresh
+                    if self._on_rate_change is not None:
+                        self._on_rate_change(change)
             if after > next_t:  # overran: skip to the next grid point ahead instead of bursting
                 missed = math.floor((after - next_t) / self.period_s) + 1
                 st.overruns += missed

@@ -46,7 +46,7 @@ import select
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from companion.vehicle import rx_stamps
@@ -650,6 +650,13 @@ class VehicleLink:
             mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None) if self._mavlink is not None else None
             if mid is not None:
                 self._drop_ids.discard(int(mid))
+
+    def set_poll_interval(self, seconds: float) -> None:
+        """How long the reader thread stays away after a drain (wall s; ``LinkConfig.poll_interval_s``):
+        the companion sets 1.5 control periods, so it follows a governed change of the tick rate."""
+        if not seconds > 0:
+            raise ValueError("the poll interval must be positive")
+        self.config = replace(self.config, poll_interval_s=seconds)
 
     def fileno(self) -> int | None:
         """The file descriptor telemetry arrives on (for an event loop's ``add_reader``: drain when it is

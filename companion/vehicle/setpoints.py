@@ -130,6 +130,7 @@ class SetpointStreamer:
         #: period, between the caller's sends, so that a run of lost setpoints seldom becomes a gap
         self.lossy = False
         self.max_gap_s = 0.0
+        self._recent_max_gap_s = 0.0  # since the last take_recent_max_gap_s()
         self._last_send_s: float | None = None
         self.last_sent: VelocityCommand = ZERO_COMMAND
 
@@ -156,6 +157,12 @@ class SetpointStreamer:
         with self._lock:
             if fn in self._extras:
                 self._extras.remove(fn)
+
+    def take_recent_max_gap_s(self) -> float:
+        """The largest gap between two sends since the last call (s; 0 if none), for the tick-rate governor."""
+        with self._lock:
+            gap, self._recent_max_gap_s = self._recent_max_gap_s, 0.0
+        return gap
 
     @property
     def running(self) -> bool:
@@ -199,7 +206,9 @@ class SetpointStreamer:
             self.last_sent = cmd
             self.sent += 1
             if self._last_send_s is not None:
-                self.max_gap_s = max(self.max_gap_s, now - self._last_send_s)
+                gap = now - self._last_send_s
+                self.max_gap_s = max(self.max_gap_s, gap)
+                self._recent_max_gap_s = max(self._recent_max_gap_s, gap)
             self._last_send_s = now
             for fn in extras:
                 try:

@@ -43,6 +43,8 @@ class FakeLink:
         self.autopilot = SimpleNamespace(hold_mode="AUTO_LOITER")
         self.position_updates = 0
         self.sent_now = 0  # commands the tick sent at once (send_now) rather than left to the streamer
+        self.validities: list[float] = []  # each command's validity_s
+        self.poll_intervals: list[float] = []  # VehicleLink.set_poll_interval calls
 
     def state(self) -> SimpleNamespace:
         at = time.monotonic() - self.position_age_s  # received and decoded at once (a stamped UDP link)
@@ -60,7 +62,11 @@ class FakeLink:
     def set_velocity(self, vx: float, vy: float, vz: float, yaw_rate: float, validity_s: float = 0.5,
                      send_now: bool = False) -> None:
         self.commands.append((vx, vy, vz, yaw_rate))
+        self.validities.append(validity_s)
         self.sent_now += int(send_now)
+
+    def set_poll_interval(self, seconds: float) -> None:
+        self.poll_intervals.append(seconds)
 
 
 class FakeNode:
@@ -105,6 +111,25 @@ def test_good_telemetry_is_acted_on(tmp_path: Path) -> None:  # the positive con
     assert app.node.published == 1
     assert math.hypot(*link.commands[-1][:2]) > 0.1
     assert link.sent_now == len(link.commands) == 1  # sent by the tick itself, not left to the streamer
+
+
+def test_a_governed_slower_rate_reaches_the_command_validity_the_reader_and_the_record(tmp_path: Path) -> None:
+    from companion.node.governor import RateChange
+
+    link = FakeLink()
+    app = _app(tmp_path, link)
+    app._tick(100.1, 0.1)
+    assert link.validities[-1] == pytest.approx(0.5)  # at the nominal 10 Hz: 0.5 s
+    app.loop_runner.period_s = 0.5  # what FixedRateLoop does on a change, before it reports it
+    app._on_rate_change(RateChange(2.5, 2.0, "late"))
+    assert link.poll_intervals == [pytest.approx(0.75)]  # 1.5 periods: the reader follows the slower tick
+    app._tick(100.6, 0.5)
+    assert link.validities[-1] == pytest.approx(0.75)  # a command outlives the period it must cover
+    assert math.hypot(*link.commands[-1][:2]) > 0.1
+    assert app.record is not None
+    app.record.close()
+    assert [r["detail"] for r in read_records(tmp_path / "rec.jsonl") if r.get("event") == "tick_rate"] == [
+        "2.5 -> 2 Hz (late)"]
 
 
 @pytest.mark.parametrize(("field", "value", "reason"), [

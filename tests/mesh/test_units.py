@@ -269,6 +269,9 @@ def test_mesh_config_from_dict_and_zenoh() -> None:
     assert s["scouting/multicast/enabled"] is False
     assert s["transport/link/tls"]["enable_mtls"] is True
     assert s["transport/link/tx/lease"] == 2000
+    assert s["transport/shared_memory/enabled"] is False  # a watchdog thread per session, for nothing
+    shm = cfg.replace(zenoh_overrides={"transport/shared_memory/enabled": True}).zenoh_settings()
+    assert shm["transport/shared_memory/enabled"] is True
     assert MeshConfig.from_dict(cfg.to_dict()) == cfg
     cfg.replace(tls=None).to_zenoh_config()
     with pytest.raises(ValueError, match="unknown"):

@@ -128,3 +128,17 @@ def test_on_a_lossy_link_the_thread_also_fills_in_between_the_callers_sends() ->
                 assert by_thread <= 1, by_thread
     finally:
         s.stop()
+
+
+def test_recent_max_gap_is_the_largest_since_it_was_last_taken() -> None:
+    now = [0.0]
+    s = SetpointStreamer(lambda f: None, rate_hz=20.0, clock=lambda: now[0])
+    for t in (0.0, 0.1, 0.45, 0.5):  # gaps 0.1, 0.35, 0.05
+        now[0] = t
+        s.tick()
+    assert s.take_recent_max_gap_s() == pytest.approx(0.35)
+    assert s.take_recent_max_gap_s() == 0.0  # taken
+    now[0] = 0.7
+    s.tick()
+    assert s.take_recent_max_gap_s() == pytest.approx(0.2)
+    assert s.max_gap_s == pytest.approx(0.35)  # the run's largest stays

@@ -1,0 +1,239 @@
+"""The tick-rate governor (``companion.node.governor``): an overloaded loop steps its rate down through whole
+fractions of the nominal rate, never below the floor, ignores a hiccup, comes back up only after a hold
+with room to spare, and backs off when the faster rate does not hold; and ``FixedRateLoop`` runs at what
+it chooses (virtual clock)."""
+
+from __future__ import annotations
+
+import asyncio
+from itertools import pairwise
+
+import pytest
+
+from companion.node.clock import VirtualClock
+from companion.node.governor import (
+    DOWN_WINDOWS,
+    LATE_SHARE,
+    MAX_HOLD_S,
+    SETPOINT_GAP_LATE_S,
+    UP_HOLD_S,
+    WINDOW_TICKS,
+    RateChange,
+    RateGovernor,
+)
+from companion.node.loop import FixedRateLoop
+
+
+def _feed(gov: RateGovernor, t: float, ticks: int, *, overran: bool | list[bool], busy_s: float = 0.01,
+          ) -> tuple[float, list[RateChange]]:
+    """``ticks`` ticks at the governor's current period from ``t``; the changes it made."""
+    changes = []
+    for k in range(ticks):
+        late = overran[k % len(overran)] if isinstance(overran, list) else overran
+        change = gov.observe(t, busy_s, late=late)
+        if change is not None:
+            changes.append(change)
+        t += gov.period_s
+    return t, changes
+
+
+def _until_change(gov: RateGovernor, t: float, *, overran: bool, limit_ticks: int = 100_000,
+                  ) -> tuple[float, RateChange | None]:
+    """Ticks (each ``overran`` or not) until the governor changes the rate, at most ``limit_ticks``."""
+    for _ in range(limit_ticks):
+        change = gov.observe(t, 0.01, late=overran)
+        t += gov.period_s
+        if change is not None:
+            return t, change
+    return t, None
+
+
+def test_sustained_overruns_step_the_rate_down_through_whole_fractions_to_the_floor() -> None:
+    gov = RateGovernor(10.0, 2.0)
+    _, changes = _feed(gov, 0.0, 10 * WINDOW_TICKS, overran=True)
+    assert [round(c.to_hz, 3) for c in changes] == [5.0, 3.333, 2.5, 2.0]
+    assert all(c.reason == "late" for c in changes)
+    assert gov.rate_hz == 2.0  # and it stays at the floor however late the ticks are
+
+
+def test_each_step_waits_for_late_windows_in_a_row_at_the_new_rate() -> None:
+    gov = RateGovernor(10.0, 2.0)
+    need = DOWN_WINDOWS * WINDOW_TICKS
+    t, changes = _feed(gov, 0.0, need - 1, overran=True)
+    assert changes == []
+    t, changes = _feed(gov, t, 1, overran=True)
+    assert len(changes) == 1 and gov.rate_hz == 5.0
+    t, changes = _feed(gov, t, need - 1, overran=True)
+    assert changes == []
+    _, changes = _feed(gov, t, 1, overran=True)
+    assert len(changes) == 1
+
+
+def test_a_burst_that_fills_one_window_is_not_overload() -> None:
+    """A second or two of stalls (every tick of one window late), then on time: the rate stays."""
+    gov = RateGovernor(10.0, 2.0)
+    t, changes = _feed(gov, 0.0, WINDOW_TICKS, overran=False)
+    for _ in range(10):
+        t, burst = _feed(gov, t, WINDOW_TICKS, overran=True)
+        t, calm = _feed(gov, t, WINDOW_TICKS, overran=False)
+        changes += burst + calm
+    assert changes == [] and gov.rate_hz == 10.0
+
+
+def test_a_hiccup_is_not_overload() -> None:
+    late_now_and_then = [True] + [False] * (WINDOW_TICKS // 2 - 1)  # 2 in 20: below LATE_SHARE
+    assert sum(late_now_and_then) / len(late_now_and_then) < LATE_SHARE
+    gov = RateGovernor(10.0, 2.0)
+    _, changes = _feed(gov, 0.0, 50 * WINDOW_TICKS, overran=late_now_and_then)
+    assert changes == [] and gov.rate_hz == 10.0
+
+
+def test_the_rate_comes_back_after_the_hold_when_the_ticks_have_room() -> None:
+    gov = RateGovernor(10.0, 2.0)
+    t, _ = _feed(gov, 0.0, 2 * DOWN_WINDOWS * WINDOW_TICKS, overran=True)
+    assert gov.rate_hz == pytest.approx(10 / 3)
+    slow = gov.rate_hz
+    changed_at = t
+    changes: list[RateChange] = []
+    while not changes and t < changed_at + 10 * UP_HOLD_S:
+        t, changes = _feed(gov, t, 1, overran=False)
+    assert changes and changes[0].reason == "headroom" and changes[0].from_hz == pytest.approx(slow)
+    assert UP_HOLD_S <= t - changed_at <= UP_HOLD_S + 2 * WINDOW_TICKS / slow
+    # on, step by step, to the nominal rate
+    t, _ = _feed(gov, t, int(20 * UP_HOLD_S * 10), overran=False)
+    assert gov.rate_hz == 10.0
+
+
+def test_no_step_up_while_the_ticks_would_not_fit_the_faster_period() -> None:
+    gov = RateGovernor(10.0, 2.0)
+    t, _ = _feed(gov, 0.0, DOWN_WINDOWS * WINDOW_TICKS, overran=True)
+    assert gov.rate_hz == 5.0
+    # on time at 5 Hz (0.2 s), but each tick takes 0.07 s: more than half the 10 Hz period
+    _, changes = _feed(gov, t, int(5 * UP_HOLD_S * 5), overran=False, busy_s=0.07)
+    assert changes == [] and gov.rate_hz == 5.0
+
+
+def test_a_faster_rate_that_does_not_hold_doubles_the_hold_up_to_the_cap() -> None:
+    gov = RateGovernor(10.0, 2.0)
+    t, _ = _feed(gov, 0.0, DOWN_WINDOWS * WINDOW_TICKS, overran=True)
+    assert gov.rate_hz == 5.0
+    holds = []
+    for _ in range(8):
+        t, up = _until_change(gov, t, overran=False)
+        assert up is not None and up.reason == "headroom" and gov.rate_hz == 10.0
+        t, down = _until_change(gov, t, overran=True)  # saturated again at once
+        assert down is not None and down.reason == "late" and gov.rate_hz == 5.0
+        holds.append(gov.hold_s)
+    assert holds[:4] == [2 * UP_HOLD_S, 4 * UP_HOLD_S, 8 * UP_HOLD_S, 16 * UP_HOLD_S]
+    assert holds[-1] == MAX_HOLD_S
+    # a faster rate that held for a window and only later met more load is not a failed probe
+    t, up = _until_change(gov, t, overran=False)
+    assert up is not None
+    t, _ = _feed(gov, t, WINDOW_TICKS, overran=False)
+    t, down = _until_change(gov, t, overran=True)
+    assert down is not None and gov.hold_s == MAX_HOLD_S
+    fresh = RateGovernor(10.0, 2.0)
+    t, _ = _feed(fresh, 0.0, DOWN_WINDOWS * WINDOW_TICKS, overran=True)
+    t, up = _until_change(fresh, t, overran=False)
+    t, _ = _feed(fresh, t, WINDOW_TICKS, overran=False)
+    t, down = _until_change(fresh, t, overran=True)
+    assert up is not None and down is not None and fresh.hold_s == UP_HOLD_S
+
+
+def test_a_hole_in_the_setpoint_stream_steps_down_at_once_but_not_twice_for_one_stall() -> None:
+    gov = RateGovernor(10.0, 2.0)
+    t, _ = _feed(gov, 0.0, WINDOW_TICKS // 2, overran=False)
+    assert gov.observe(t, 0.01, late=False, setpoint_gap_s=SETPOINT_GAP_LATE_S - 0.05) is None  # within bounds
+    change = gov.observe(t + 0.1, 0.01, late=False, setpoint_gap_s=SETPOINT_GAP_LATE_S + 0.1)
+    assert change is not None and change.reason == "setpoint gap" and gov.rate_hz == 5.0
+    # the same stall seen again by the next ticks: the new rate gets WINDOW_TICKS // 2 ticks first
+    for k in range(WINDOW_TICKS // 2):
+        assert gov.observe(t + 0.3 + 0.2 * k, 0.01, late=False, setpoint_gap_s=0.45) is None
+    assert gov.observe(t + 3.0, 0.01, late=False, setpoint_gap_s=0.45) is not None
+    assert gov.rate_hz == pytest.approx(10 / 3)
+
+
+def test_the_loop_passes_the_setpoint_gap_to_the_governor() -> None:
+    gaps = iter([0.0] * 15 + [0.4] + [0.0] * 100)
+    seen: list[RateChange] = []
+    loop = FixedRateLoop(VirtualClock(), 10.0, governor=RateGovernor(10.0, 2.0), on_rate_change=seen.append,
+                         setpoint_gap=lambda: next(gaps))
+    asyncio.run(loop.run(lambda now, dt: None, asyncio.Event(), max_ticks=40))
+    assert [(c.from_hz, c.to_hz, c.reason) for c in seen] == [(10.0, 5.0, "setpoint gap")]
+    assert loop.period_s == pytest.approx(0.2)
+
+
+def test_the_floor_must_not_exceed_the_nominal_rate() -> None:
+    with pytest.raises(ValueError, match="min_hz"):
+        RateGovernor(5.0, 6.0)
+    assert RateGovernor(10.0, 10.0).max_divisor == 1  # a floor at the nominal rate: never governed
+    assert RateGovernor(7.0, 2.0).max_divisor == 3  # 7, 3.5, 2.33 Hz
+
+
+def test_the_loop_runs_at_the_governed_rate_and_reports_each_change() -> None:
+    """A tick that takes 0.15 s cannot keep 10 Hz (it overruns every time) but fits 5 Hz: the loop settles
+    there, on time; once the tick is quick again the rate comes back after the hold."""
+    clock = VirtualClock()
+    gov = RateGovernor(10.0, 2.0)
+    seen: list[RateChange] = []
+    loop = FixedRateLoop(clock, 10.0, governor=gov, on_rate_change=seen.append)
+    times: list[float] = []
+    heavy_until_s = 30.0
+
+    def tick(now: float, dt: float) -> None:
+        times.append(now)
+        if now < heavy_until_s:
+            clock.advance(0.15)
+
+    asyncio.run(loop.run(tick, asyncio.Event(), max_ticks=600))
+    assert seen[0].from_hz == 10.0 and seen[0].to_hz == 5.0
+    at_5hz = [b - a for a, b in pairwise(times) if 12.0 < a < heavy_until_s - 1]
+    assert at_5hz and all(iv == pytest.approx(0.2) for iv in at_5hz)  # on time, no more overruns
+    assert seen[-1].to_hz == 10.0 and seen[-1].reason == "headroom"
+    tail = [b - a for a, b in pairwise(times[-50:])]
+    assert all(iv == pytest.approx(0.1) for iv in tail)
+    assert loop.period_s == pytest.approx(0.1)
+
+
+def test_a_loop_that_wakes_late_is_slowed_too() -> None:
+    """Ticks that never overrun but each start 60 ms after their grid point (the process waits for a CPU
+    that long) are late as well: the loop goes to 5 Hz, where 60 ms is less than half a period."""
+
+    class LateClock(VirtualClock):
+        async def sleep(self, seconds: float) -> None:
+            await super().sleep(max(0.0, seconds) + 0.06)
+
+    clock = LateClock()
+    seen: list[RateChange] = []
+    loop = FixedRateLoop(clock, 10.0, governor=RateGovernor(10.0, 2.0), on_rate_change=seen.append)
+    asyncio.run(loop.run(lambda now, dt: None, asyncio.Event(), max_ticks=60))
+    assert [(c.from_hz, c.to_hz, c.reason) for c in seen] == [(10.0, 5.0, "late")]
+    assert loop.stats.overruns == 0
+
+
+def test_the_loop_rejects_a_governor_for_another_rate() -> None:
+    with pytest.raises(ValueError, match="nominal"):
+        FixedRateLoop(VirtualClock(), 10.0, governor=RateGovernor(5.0, 2.0))
+
+
+def test_the_rate_is_governed_down_to_2_hz_unless_configured_otherwise() -> None:
+    from companion.node.app import CompanionApp
+    from companion.node.config import ConfigError, parse_config
+    from tests.node.helpers import good_config
+
+    cfg = parse_config(good_config(), "d.toml")
+    assert cfg.adaptive_rate and cfg.min_rate_hz == 2.0
+    gov = CompanionApp(cfg).loop_runner.governor
+    assert gov is not None and gov.nominal_hz == cfg.gains.rate_hz and gov.max_divisor == int(cfg.gains.rate_hz / 2)
+    off = good_config()
+    off["control"] = {"adaptive_rate": False}
+    assert CompanionApp(parse_config(off, "d.toml")).loop_runner.governor is None
+    slow = good_config()
+    slow["control"] = {"rate_hz": 1.5}
+    assert parse_config(slow, "d.toml").min_rate_hz == 1.5  # the default floor is never above the rate
+    for bad, field in (({"min_rate_hz": 20.0}, "min_rate_hz"), ({"min_rate_hz": 0.5}, "min_rate_hz"),
+                       ({"adaptive_rate": "yes"}, "adaptive_rate")):
+        table = good_config()
+        table["control"] = bad
+        with pytest.raises(ConfigError, match=field):
+            parse_config(table, "d.toml")
