@@ -165,10 +165,6 @@ class MeshConfig:
             # A node opened before its peer listens would otherwise wait the 1 s default between tries.
             "connect/retry": retry,
             "listen/retry": retry,
-            # Our messages are small: shared memory saves no copy worth having, and each session that
-            # negotiates it runs a watchdog thread waking 20 times a second (64 companions on two cores
-            # ticked ≈ 25 % faster without it; docs/benchmarks.md, step 8). zenoh_overrides may turn it on.
-            "transport/shared_memory/enabled": False,
         }
         if self.multicast_scouting:
             s["scouting/multicast/interface"] = self.multicast_interface

@@ -93,9 +93,13 @@ class DroneMeshNode:
         self, cfg: MeshConfig, drone_id: int, *, origin: Sequence[float],
         sink: EventSink | None = None, operator_keys: Sequence[Ed25519PublicKey] | None = None,
         state_events: bool = False, config_refresh_s: float = 30.0, poll_states: bool = False,
-        far_clearance_m: float | None = None,
+        far_clearance_m: float | None = None, drain_slowdown: int = 1,
     ) -> None:
         self.cfg = cfg
+        #: with ``poll_states``: drains may come up to this many times further apart than at the control
+        #: loop's nominal rate (the tick-rate governor's largest divisor), so the ring of states one by one
+        #: holds that many times more (a ring that overflows loses states uncounted)
+        self.drain_slowdown = max(1, int(drain_slowdown))
         self.drone_id = keys.check_drone_id(drone_id)
         self.swarm = cfg.swarm
         self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
@@ -205,8 +209,9 @@ class DroneMeshNode:
     @property
     def state_buffer(self) -> int:
         """Samples held between two ``drain_states`` calls with ``poll_states`` (the oldest go first): states
-        one by one, or batches (each already the newest state of every drone that sent one)."""
-        return BATCHES_HELD if self.cfg.state_batches else 8 * self.cfg.max_neighbours
+        one by one (``8 × max_neighbours × drain_slowdown``), or batches (each already the newest state of
+        every drone that sent one; 16 hold 1.6 s, more than the slowest governed tick's 0.5 s)."""
+        return BATCHES_HELD if self.cfg.state_batches else 8 * self.cfg.max_neighbours * self.drain_slowdown
 
     def drain_states(self) -> int:
         """With ``poll_states``: validate and record every neighbour state received since the last call

@@ -183,7 +183,8 @@ class CompanionApp:
         av = self.config.avoidance
         self.node = DroneMeshNode(cfg, self.config.drone_id, origin=self.config.origin,
                                   sink=AsyncioSink(self._aloop, self._on_mesh_event), poll_states=True,
-                                  far_clearance_m=av.R_m if av is not None else 0.0)
+                                  far_clearance_m=av.R_m if av is not None else 0.0,
+                                  drain_slowdown=gov.max_divisor if (gov := self.loop_runner.governor) else 1)
         self.node.start()
         c = self.config
         if c.mesh_loss_pct > 0 or c.mesh_latency_ms > 0:  # test-only fault injection ([sim], docs/config.md)

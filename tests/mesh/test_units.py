@@ -269,15 +269,25 @@ def test_mesh_config_from_dict_and_zenoh() -> None:
     assert s["scouting/multicast/enabled"] is False
     assert s["transport/link/tls"]["enable_mtls"] is True
     assert s["transport/link/tx/lease"] == 2000
-    assert s["transport/shared_memory/enabled"] is False  # a watchdog thread per session, for nothing
-    shm = cfg.replace(zenoh_overrides={"transport/shared_memory/enabled": True}).zenoh_settings()
-    assert shm["transport/shared_memory/enabled"] is True
     assert MeshConfig.from_dict(cfg.to_dict()) == cfg
     cfg.replace(tls=None).to_zenoh_config()
     with pytest.raises(ValueError, match="unknown"):
         MeshConfig.from_dict({"swarm": "a", "bogus": 1})
     with pytest.raises(ValueError):
         MeshConfig(swarm="a/b")
+
+
+def test_a_governed_companion_holds_as_many_more_states_between_drains_as_its_loop_may_slow() -> None:
+    from mesh.node import DroneMeshNode
+
+    cfg = MeshConfig(swarm="alpha")
+    plain = DroneMeshNode(cfg, 1, origin=(47.0, 8.0, 400.0), poll_states=True)
+    slowed = DroneMeshNode(cfg, 1, origin=(47.0, 8.0, 400.0), poll_states=True, drain_slowdown=5)
+    assert plain.state_buffer == 8 * cfg.max_neighbours
+    assert slowed.state_buffer == 5 * plain.state_buffer
+    batched = DroneMeshNode(cfg.replace(state_batches=True), 1, origin=(47.0, 8.0, 400.0), poll_states=True,
+                            drain_slowdown=5)
+    assert batched.state_buffer == 16  # 1.6 s of batches: more than the slowest governed tick
 
 
 def test_asyncio_sink_hands_events_to_the_loop_thread() -> None:
