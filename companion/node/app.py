@@ -674,14 +674,14 @@ class CompanionApp:
             gradient_norm=self._grad_norm, config_version=None if running is None else running.version,
             link={"mavlink_age_s": (h.heartbeat_age_s or 0.0) * k, "connected": float(h.connected),
                   "setpoint_gap_s": link.streamer.max_gap_s * k, "tick_rate_hz": stats.rate_hz(),
-                  "tick_rate_target_hz": 1.0 / self.loop_runner.period_s,
+                  "tick_rate_target_hz": self.loop_runner.rate_hz,
                   "overruns": float(stats.overruns), "in_control": float(link.in_control),
                   "gimbal_stuck": float(bool(self.core is not None and self.core.stuck))},
         )
         if self.record is not None:  # per-reason drop counts and loop health, for tests and the soak bench
             self.record.write("stats", t=self.t(), drops=self.node.drops.snapshot(), ticks=stats.ticks,
                               overruns=stats.overruns, setpoint_gap_s=link.streamer.max_gap_s * k,
-                              tick_rate_target_hz=round(1.0 / self.loop_runner.period_s, 3),
+                              tick_rate_target_hz=round(self.loop_runner.rate_hz, 3),
                               states_superseded=self.node.superseded_states,
                               states_far_deferred=self.node.far_states_deferred,
                               phase_error_ms=None if stats.phase_error_s is None

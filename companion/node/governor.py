@@ -68,8 +68,7 @@ class RateGovernor:
         self.max_divisor = max(1, int(nominal_hz / min_hz + 1e-9))
         self.divisor = 1
         self.hold_s = UP_HOLD_S
-        self.changes = 0
-        self._late: deque[bool] = deque(maxlen=WINDOW_TICKS)
+        self._on_time = 0  # ticks in a row that were not late
         self._window_ticks = 0
         self._window_late = 0
         self._late_windows = 0
@@ -94,11 +93,9 @@ class RateGovernor:
             self._changed_s = now_s
         if (setpoint_gap_s > SETPOINT_GAP_LATE_S and self.divisor < self.max_divisor
                 and self._ticks_at_rate >= WINDOW_TICKS // 2):
-            if self._probing:
-                self.hold_s = min(MAX_HOLD_S, 2.0 * self.hold_s)
-            return self._change(now_s, self.divisor + 1, "setpoint gap")
+            return self._slow_down(now_s, "setpoint gap")
         self._ticks_at_rate += 1
-        self._late.append(late)
+        self._on_time = 0 if late else self._on_time + 1
         self._busy_s.append(busy_s)
         self._window_ticks += 1
         self._window_late += int(late)
@@ -108,23 +105,24 @@ class RateGovernor:
             self._probing = self._probing and late_window
             self._window_ticks = self._window_late = 0
             if self._late_windows >= DOWN_WINDOWS and self.divisor < self.max_divisor:
-                if self._probing:
-                    self.hold_s = min(MAX_HOLD_S, 2.0 * self.hold_s)  # the faster rate did not hold
-                return self._change(now_s, self.divisor + 1, "late")
-        if (self.divisor > 1 and len(self._late) == WINDOW_TICKS and not any(self._late)
-                and now_s - self._changed_s >= self.hold_s
+                return self._slow_down(now_s, "late")
+        if (self.divisor > 1 and self._on_time >= WINDOW_TICKS and now_s - self._changed_s >= self.hold_s
                 and max(self._busy_s) <= UP_HEADROOM * (self.divisor - 1) / self.nominal_hz):
             change = self._change(now_s, self.divisor - 1, "headroom")
             self._probing = True
             return change
         return None
 
+    def _slow_down(self, now_s: float, reason: str) -> RateChange:
+        if self._probing:  # stepped up, and the faster rate did not hold: wait longer before the next try
+            self.hold_s = min(MAX_HOLD_S, 2.0 * self.hold_s)
+        return self._change(now_s, self.divisor + 1, reason)
+
     def _change(self, now_s: float, divisor: int, reason: str) -> RateChange:
         before = self.rate_hz
         self.divisor = divisor
-        self.changes += 1
         self._changed_s = now_s
-        self._late.clear()
+        self._on_time = 0
         self._busy_s.clear()
         self._window_ticks = self._window_late = self._late_windows = self._ticks_at_rate = 0
         self._probing = False

@@ -197,6 +197,11 @@ class FixedRateLoop:
         return st
 
     @property
+    def rate_hz(self) -> float:
+        """The rate the loop runs at now (Hz): the nominal one, or what its governor chose."""
+        return 1.0 / self.period_s
+
+    @property
     def recent_max_interval_s(self) -> float:
         """The longest of the last RECENT_TICKS intervals between ticks (clock s; 0 before two ticks): what
         the next interval may be on a loaded machine, where a command can stand longer than a period."""
