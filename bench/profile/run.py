@@ -5,8 +5,9 @@
 Starts the swarm bench's grid scenario (``bench/swarm/scenario.py``) with ``ptzcov sim --no-stop`` on
 free ports, waits until every companion writes covering ticks, then, over the same ``--seconds``:
 
-* CPU and voluntary context switches per thread of every companion, from ``/proc/<pid>/task``
-  (averaged over the companions, by thread name), and the CPU of every other process of the sim;
+* CPU, voluntary context switches and run-queue wait (schedstat) per thread of every companion, from
+  ``/proc/<pid>/task`` (averaged over the companions, by thread name), the machine's CPU pressure (PSI
+  "some") and the CPU of every other process of the sim;
 * ``py-spy record`` (``pip install py-spy``; skipped with a note if it is missing) on one companion's
   threads, aggregated here: the inclusive share of each function in that companion's busy samples of
   its main thread (the control tick), and the top leaf lines.
@@ -40,9 +41,9 @@ _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 _IDLE = ("select (", "wait (threading", "_worker (concurrent", "poll (", "sleep (")
 
 
-def _threads(pid: int) -> dict[int, tuple[str, float, int]]:
-    """tid -> (thread name, cpu seconds, voluntary context switches)."""
-    out: dict[int, tuple[str, float, int]] = {}
+def _threads(pid: int) -> dict[int, tuple[str, float, int, float]]:
+    """tid -> (thread name, cpu seconds, voluntary context switches, seconds runnable but waiting for a CPU)."""
+    out: dict[int, tuple[str, float, int, float]] = {}
     try:
         tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
@@ -53,12 +54,22 @@ def _threads(pid: int) -> dict[int, tuple[str, float, int]]:
             name = Path(f"{base}/comm").read_text().strip()
             stat = Path(f"{base}/stat").read_text()
             status = Path(f"{base}/status").read_text()
+            schedstat = Path(f"{base}/schedstat").read_text().split()
         except OSError:
             continue
         fields = stat[stat.rindex(")") + 2 :].split()
         vol = int(status.split("voluntary_ctxt_switches:")[1].split()[0])
-        out[int(tid)] = (name, (int(fields[11]) + int(fields[12])) * _TICK_S, vol)
+        out[int(tid)] = (name, (int(fields[11]) + int(fields[12])) * _TICK_S, vol, int(schedstat[1]) * 1e-9)
     return out
+
+
+def _cpu_pressure_s() -> float | None:
+    """The machine's "some" CPU pressure so far (s: time at least one task waited for a CPU), if the kernel has PSI."""
+    try:
+        some = Path("/proc/pressure/cpu").read_text().splitlines()[0]
+    except OSError:
+        return None
+    return int(some.rsplit("total=", 1)[1]) * 1e-6
 
 
 def _covering(records: Path, n: int) -> int:
@@ -146,9 +157,11 @@ def main() -> None:
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         before = {pid: _threads(pid) for pid in companions}
         others = {p.pid: p for p in procs if p.role != "companion"}
+        pressure0 = _cpu_pressure_s()
         t0 = time.monotonic()
         time.sleep(args.seconds)
         span = time.monotonic() - t0
+        pressure1 = _cpu_pressure_s()
         after = {pid: _threads(pid) for pid in companions}
         others_after = {p.pid: p for p in tree(sim.pid) if p.role != "companion"}
         if spy_proc is not None:
@@ -161,16 +174,21 @@ def main() -> None:
         except subprocess.TimeoutExpired:
             sim.kill()
             sim.wait()
-    by_name: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0])  # [CPU %, wake-ups/s]
+    # [CPU %, wake-ups/s, ms a second runnable but waiting for a CPU]
+    by_name: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0, 0.0])
     for pid, threads in after.items():
-        for tid, (name, cpu, vol) in threads.items():
-            _, cpu0, vol0 = before.get(pid, {}).get(tid, (name, cpu, vol))
+        for tid, (name, cpu, vol, wait) in threads.items():
+            _, cpu0, vol0, wait0 = before.get(pid, {}).get(tid, (name, cpu, vol, wait))
             by_name[name][0] += 100.0 * (cpu - cpu0) / span / len(after)
             by_name[name][1] += (vol - vol0) / span / len(after)
+            by_name[name][2] += 1e3 * (wait - wait0) / span / len(after)
     report.append(f"{n} drones, {span:.0f} s window, {len(after)} companions; per companion, by thread name:")
-    for name, (cpu_pct, wakeups) in sorted(by_name.items(), key=lambda kv: -kv[1][0]):
-        report.append(f"  {cpu_pct:6.2f} % CPU  {wakeups:7.1f} wake-ups/s  {name}")
-    report.append(f"  {sum(c for c, _ in by_name.values()):6.2f} % CPU in all")
+    for name, (cpu_pct, wakeups, wait_ms) in sorted(by_name.items(), key=lambda kv: -kv[1][0]):
+        report.append(f"  {cpu_pct:6.2f} % CPU  {wakeups:7.1f} wake-ups/s  {wait_ms:6.1f} ms/s waiting for a CPU"
+                      f"  {name}")
+    report.append(f"  {sum(c[0] for c in by_name.values()):6.2f} % CPU in all")
+    if pressure0 is not None and pressure1 is not None:
+        report.append(f"machine CPU pressure (some): {100.0 * (pressure1 - pressure0) / span:.1f} % of the window")
     report.append("the rest of the sim:")
     for pid, p in sorted(others_after.items()):
         if pid in others:

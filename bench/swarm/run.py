@@ -1,6 +1,6 @@
 """Benchmark: ``ptzcov sim`` with N drones — tick rates, setpoint gaps, CPU and memory per process.
 
-    python bench/swarm/run.py [--sizes 4,16,32,64] [--window 20] [--repeats 1] [--json]
+    python bench/swarm/run.py [--sizes 4,16,32,64] [--window 20] [--repeats 1] [--json] [--keep]
 
 For each N: a grid scenario (``scenario.grid_scenario``), ``ptzcov sim --no-stop`` on free ports. Once every
 companion writes covering ticks to its flight record, CPU times of every process in the sim's tree are
@@ -18,6 +18,7 @@ import argparse
 import itertools
 import json
 import os
+import shutil
 import signal
 import statistics
 import subprocess
@@ -70,8 +71,22 @@ def _head(p: Path) -> str:
 
 
 def run_once(n: int, window_s: float, speed: float, start_timeout_s: float,
-             rate_hz: float | None = None) -> dict[str, Any]:
+             rate_hz: float | None = None, keep: bool = False) -> dict[str, Any]:
+    """One run of ``n`` drones; its run directory (flight records, logs) is removed unless ``keep``."""
+    result: dict[str, Any] = {}
     run_dir = Path(tempfile.mkdtemp(prefix=f"bench-swarm-{n}-"))
+    try:
+        result = _measure(run_dir, n, window_s, speed, start_timeout_s, rate_hz)
+    finally:
+        if keep:
+            result["run_dir"] = str(run_dir)
+        else:
+            shutil.rmtree(run_dir, ignore_errors=True)
+    return result
+
+
+def _measure(run_dir: Path, n: int, window_s: float, speed: float, start_timeout_s: float,
+             rate_hz: float | None) -> dict[str, Any]:
     scenario = run_dir / f"grid-{n}.toml"
     scenario.write_text(grid_scenario(n), encoding="utf-8")
     argv = [sys.executable, "-m", "companion.cli", "sim", str(scenario), "--json", "--no-stop",
@@ -172,11 +187,13 @@ def main() -> None:
                         help="control rate of every companion (default: the scenario's, 10 Hz)")
     parser.add_argument("--start-timeout", type=float, default=150.0)
     parser.add_argument("--json", action="store_true", help="one JSON object per run on stdout")
+    parser.add_argument("--keep", action="store_true",
+                        help="keep each run's directory (flight records, logs; its path is in the result)")
     args = parser.parse_args()
     for n in (int(s) for s in args.sizes.split(",")):
         for _ in range(args.repeats):
             try:
-                r = run_once(n, args.window, args.speed, args.start_timeout, args.rate_hz)
+                r = run_once(n, args.window, args.speed, args.start_timeout, args.rate_hz, args.keep)
             except RuntimeError as exc:
                 r = {"drones": n, "error": str(exc)}
             print(json.dumps(r), flush=True)

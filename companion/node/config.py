@@ -25,6 +25,9 @@ from companion.coverage.scenario import parse_camera, parse_limits  # the scenar
 from companion.vehicle.connection import parse_connection_string
 from companion.vehicle.errors import VehicleLinkError
 
+#: [control] min_rate_hz when unset (Hz): the governor's floor
+DEFAULT_MIN_RATE_HZ = 2.0
+
 
 class ConfigError(InputError):
     """The companion configuration file is invalid (names the file and the key)."""
@@ -93,7 +96,7 @@ class CompanionConfig:
     #: [control] step the tick rate down (to whole fractions of rate_hz, not below min_rate_hz) while the
     #: loop keeps overrunning, and back up once it has room (companion.node.governor)
     adaptive_rate: bool = True
-    min_rate_hz: float = 2.0
+    min_rate_hz: float = DEFAULT_MIN_RATE_HZ
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -192,7 +195,8 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         av.done()
 
     gains = ControlGains()
-    tick_on_telemetry, lock_to_telemetry, adaptive_rate, min_rate_hz = False, True, True, 2.0
+    tick_on_telemetry, lock_to_telemetry, adaptive_rate = False, True, True
+    min_rate_hz: float | None = None
     cf = top.sub("control")
     if cf is not None:
         tick_on_telemetry = _bool(cf, "tick_on_telemetry", False)
@@ -206,12 +210,11 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
             rate_hz=cf.number("rate_hz", gains.rate_hz, minimum=1.0, maximum=50.0),
             response_time_s=cf.number("response_time_s", gains.response_time_s, minimum=0.0),
         )
-        if min_rate_hz is None:
-            min_rate_hz = min(2.0, gains.rate_hz)
-        elif min_rate_hz > gains.rate_hz:
+        if min_rate_hz is not None and min_rate_hz > gains.rate_hz:
             raise cf.fail("min_rate_hz", f"{min_rate_hz} Hz is above rate_hz ({gains.rate_hz} Hz)")
         cf.done()
-    min_rate_hz = min(min_rate_hz, gains.rate_hz)
+    # unset, the floor is the default's, or the rate itself for a loop slower than that
+    min_rate_hz = min(DEFAULT_MIN_RATE_HZ if min_rate_hz is None else min_rate_hz, gains.rate_hz)
 
     camera = None
     focal_range = limits.focal_mm

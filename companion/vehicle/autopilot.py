@@ -9,6 +9,7 @@ them. The link-facing methods take a ``ControlLink`` (``VehicleLink`` implements
 
 from __future__ import annotations
 
+import logging
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
@@ -24,6 +25,8 @@ from companion.vehicle.failsafe import (
 )
 from companion.vehicle.setpoints import SetpointStreamer
 from companion.vehicle.state import MAV_MODE_FLAG_SAFETY_ARMED, VehicleState
+
+log = logging.getLogger(__name__)
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
@@ -166,6 +169,11 @@ def _wait_altitude(link: ControlLink, altitude_m: float, timeout_s: float) -> No
         raise ControlError(f"take-off did not reach {altitude_m:g} m within {timeout_s:g} s")
 
 
+#: PX4: a refused switch to OFFBOARD (TEMPORARILY_REJECTED) is asked again this many times
+OFFBOARD_RETRIES = 2
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+
+
 class Px4Autopilot(Autopilot):
     """PX4: custom_mode = main << 16 | sub << 24; OFFBOARD after > 1 s of setpoints."""
 
@@ -226,14 +234,24 @@ class Px4Autopilot(Autopilot):
         return check_px4(params)
 
     def take_control(self, link: ControlLink, timeout_s: float = 5.0) -> None:
-        """Stream zero velocity for > 1 s, then OFFBOARD; the stream keeps running."""
+        """Stream zero velocity for > 1 s, then OFFBOARD; the stream keeps running. PX4 answers
+        TEMPORARILY_REJECTED when the stream's newest setpoint is stale at that moment (a companion starved
+        of CPU for half a second): the switch is asked again after another ``pre_stream_s``, up to
+        ``OFFBOARD_RETRIES`` times, instead of abandoning a take-off that reached its altitude."""
         import time
 
         link.streamer.stop_moving()
         link.streamer.start()
-        time.sleep(self.pre_stream_s)  # PX4 refuses OFFBOARD without > 1 s of setpoints
         try:
-            self.set_mode(link, "OFFBOARD", timeout_s)
+            for attempt in range(OFFBOARD_RETRIES + 1):
+                time.sleep(self.pre_stream_s)  # PX4 refuses OFFBOARD without > 1 s of setpoints
+                try:
+                    self.set_mode(link, "OFFBOARD", timeout_s)
+                    return
+                except CommandError as e:
+                    if e.result != MAV_RESULT_TEMPORARILY_REJECTED or attempt == OFFBOARD_RETRIES:
+                        raise
+                    log.warning("PX4 refused OFFBOARD for now (the setpoint stream was stale): asking again")
         except Exception:
             link.streamer.stop()
             raise

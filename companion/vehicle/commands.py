@@ -58,12 +58,21 @@ class MessageWaiters:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._waiters: list[Waiter] = []
+        #: called after each registration (the link wakes its reader thread: an answer is expected)
+        self.on_register: Callable[[], None] | None = None
+
+    @property
+    def pending(self) -> bool:
+        """Someone is waiting for a message."""
+        return bool(self._waiters)
 
     def register(self, predicate: Predicate) -> Waiter:
         """Start waiting for a message matching ``predicate`` (register before sending the request)."""
         w = Waiter(predicate)
         with self._lock:
             self._waiters.append(w)
+        if self.on_register is not None:
+            self.on_register()
         return w
 
     def unregister(self, waiter: Waiter) -> None:
@@ -109,6 +118,7 @@ class CommandSender:
         self.tries = tries
         self.retry_s = retry_s
         self.in_progress_timeout_s = in_progress_timeout_s
+        self.resends = 0  # tries after the first, over all commands: each an ACK that came too late or not at all
 
     def send(
         self,
@@ -133,6 +143,7 @@ class CommandSender:
         waiter = self._waiters.register(matches)
         try:
             for attempt in range(tries or self.tries):
+                self.resends += int(attempt > 0)
                 self._send(target_system, target_component, command, attempt, p)
                 if not waiter.event.wait(self.retry_s):
                     continue

@@ -15,7 +15,8 @@ Use::
 Threads: one reader thread drains the socket in batches, decodes, and updates the state, pending waits
 (COMMAND_ACK, PARAM_VALUE, ...) and subscribers — unless someone else drained it within ``poll_interval_s``:
 a control loop that calls ``drain()`` every tick does the reading itself, and the reader only steps in when
-the loop stops; one heartbeat thread (1 Hz, onboard computer, component 191); the setpoint streamer thread
+the loop stops, or within ``ANSWER_POLL_S`` while a command or request waits for its answer; one heartbeat
+thread (1 Hz, onboard computer, component 191); the setpoint streamer thread
 (``link.streamer``: a setpoint at least every 1 / ``setpoint_rate_hz``; ``set_velocity(..., send_now=True)``
 sends from the caller at once). Sends are serialised
 by a lock. Nothing here touches an asyncio loop, so the loop never blocks on MAVLink: read ``state()`` and
@@ -92,6 +93,10 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
 }
 
 
+#: the reader's poll interval while an answer (COMMAND_ACK, PARAM_VALUE, ...) is awaited (s)
+ANSWER_POLL_S = 0.02
+
+
 @dataclass
 class LinkConfig:
     """Everything the link needs. Times in seconds."""
@@ -142,6 +147,9 @@ class VehicleLink:
         self._rates = RateMeter()
         self._loss = LossMeter()
         self._stop = threading.Event()
+        # set on close and when someone starts waiting for an answer: the reader stops staying away
+        self._reader_wake = threading.Event()
+        self.waiters.on_register = self._reader_wake.set
         self._threads: list[threading.Thread] = []
         self._subscribers: list[tuple[frozenset[str] | None, Callable[[Any], None]]] = []
         self._sub_lock = threading.Lock()
@@ -203,6 +211,7 @@ class VehicleLink:
         """Stop streaming and threads, persist the signing timestamp, close the connection."""
         self.streamer.stop()
         self._stop.set()
+        self._reader_wake.set()
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=2.0)
@@ -697,8 +706,9 @@ class VehicleLink:
         fd = getattr(getattr(conn, "port", None), "fileno", None)
         while not self._stop.is_set():
             since = time.monotonic() - self._last_drain_s
-            if since < self.config.poll_interval_s:  # a control loop is draining: stay out of its way
-                self._stop.wait(self.config.poll_interval_s - since)
+            interval = self._reader_interval_s()
+            if since < interval:  # a control loop is draining: stay out of its way
+                self._reader_sleep(interval - since)
                 self._check_connection()
                 continue
             if fd is not None:
@@ -712,7 +722,18 @@ class VehicleLink:
             with self._recv_lock:
                 self._drain_locked()
             self._check_connection()
-            self._stop.wait(self.config.poll_interval_s)
+            self._reader_sleep(self._reader_interval_s())
+
+    def _reader_interval_s(self) -> float:
+        """How long the reader stays away after a drain: the poll interval, but no longer than
+        ``ANSWER_POLL_S`` while a command or request waits for its answer. A slowed control loop drains
+        every 0.5 s, and an ACK left that long in the socket would make every command time out and resend."""
+        interval = self.config.poll_interval_s
+        return min(interval, ANSWER_POLL_S) if self.waiters.pending else interval
+
+    def _reader_sleep(self, seconds: float) -> None:
+        self._reader_wake.wait(seconds)
+        self._reader_wake.clear()
 
     def _check_connection(self) -> None:
         last = self._tracker.last_heartbeat_s

@@ -65,6 +65,20 @@ def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> No
 
 
 @pytest.mark.timeout(60)
+def test_a_commands_answer_is_read_at_once_though_the_reader_stays_away_for_a_slow_loop() -> None:
+    """A companion slowed to 2 Hz drains its socket every 0.5 s and keeps the reader thread away for 0.75 s.
+    An ACK left that long in the socket would time out every try (0.5 s apart): while a command waits, the
+    reader reads within ANSWER_POLL_S, so no command is sent twice."""
+    with run_sitl("px4") as sitl, open_link(sitl) as link:
+        link.set_poll_interval(3.0)  # nobody drains: the reader reads, then stays away 3 s
+        time.sleep(0.5)
+        for _ in range(5):
+            link.set_message_interval("ATTITUDE", 10.0)
+            time.sleep(0.2)
+        assert link.commands.resends == 0
+
+
+@pytest.mark.timeout(60)
 def test_a_lossy_link_is_measured_from_sequence_gaps() -> None:
     """The vehicle model drops 20 % of frames each way: the link measures it from the sequence gaps (the
     companion then streams setpoints redundantly, ``app.redundant_setpoints``); a clean link measures 0."""
