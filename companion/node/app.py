@@ -33,7 +33,7 @@ from companion.coverage.camera import CameraSpec
 from companion.coverage.view_angle import AngleReference
 from companion.node.clock import Clock, ScaledClock
 from companion.node.config import CompanionConfig
-from companion.node.cpu_wait import CpuWaitMeter
+from companion.node.cpu_load import CpuLoadMeter
 from companion.node.governor import RateChange, RateGovernor
 from companion.node.loop import FixedRateLoop
 from companion.node.states import IN_CONTROL, FlightState, accept, stagger_altitude_m, status_mode
@@ -69,10 +69,10 @@ class CompanionApp:
         rate = config.gains.rate_hz
         governor = (RateGovernor(rate, config.min_rate_hz)
                     if config.adaptive_rate and not config.tick_on_telemetry else None)
-        # the loop's thread (this one: the event loop runs here) measures its own and the machine's CPU wait
-        self._cpu_wait = CpuWaitMeter(scale=config.time_scale)
+        # the loop's thread (this one: the event loop runs here) measures its own wait for a CPU
+        self._cpu_load = CpuLoadMeter(scale=config.time_scale)
         self.loop_runner = FixedRateLoop(self.clock, rate, governor=governor, on_rate_change=self._on_rate_change,
-                                         setpoint_gap=self._recent_setpoint_gap_s, cpu_wait=self._cpu_wait)
+                                         setpoint_gap=self._recent_setpoint_gap_s, cpu_load=self._cpu_load)
         self._actions: asyncio.Queue[tuple[str, Any]] = asyncio.Queue()
         self._busy = False
         self._zoom_target: float | None = None
@@ -242,7 +242,7 @@ class CompanionApp:
             return 0
         finally:
             self._unwatch_telemetry()  # on the loop thread, before the link closes the socket
-            self._cpu_wait.close()
+            self._cpu_load.close()
             await asyncio.to_thread(self._shutdown)
 
     def _position_arrival(self) -> float | None:
@@ -689,7 +689,8 @@ class CompanionApp:
                               tick_rate_target_hz=round(self.loop_runner.rate_hz, 3),
                               cpu_wait_share=None if gov is None or gov.wait_share is None
                               else round(gov.wait_share, 3),
-                              cpu_pressure=None if gov is None or gov.pressure is None else round(gov.pressure, 3),
+                              machine_cpu_busy=None if gov is None or gov.machine_busy is None
+                              else round(gov.machine_busy, 3),
                               states_superseded=self.node.superseded_states,
                               states_far_deferred=self.node.far_states_deferred,
                               phase_error_ms=None if stats.phase_error_s is None

@@ -12,19 +12,19 @@ fills the gaps between ticks at its own rate.
 * **Down**: when ``DOWN_WINDOWS`` windows of ``WINDOW_TICKS`` ticks in a row were each late: at least
   ``LATE_SHARE`` of its ticks started half a period or more after their grid point (the process waited
   that long for a CPU) or ended after the next one (an overrun); or the loop's thread spent
-  ``WAIT_SHARE_LATE`` or more of the window's time waiting for a CPU; or the machine was saturated (some
-  task waiting for a CPU ``PRESSURE_LATE`` of the time) and the thread itself waited more than
-  ``WAIT_SHARE_UP`` (``cpu_wait``: ``companion.node.cpu_wait``). A burst (a machine-wide stall of a second
-  or two, a busy take-off) fills one window, not two; a saturated machine fills every one. The pressure is
-  what keeps a slowed loop slow on a saturated machine: there its ticks come nearly on time, yet the
-  machine stays saturated and its setpoint stream gets holes.
+  ``WAIT_SHARE_LATE`` or more of the window's time waiting for a CPU; or the machine's CPUs were
+  ``BUSY_LATE`` or more busy and the thread waited ``WAIT_SHARE_BUSY`` or more (``cpu_load``:
+  ``companion.node.cpu_load``). A burst (a machine-wide stall of a second or two, a busy take-off) fills
+  one window, not two; a saturated machine fills every one. The machine's load is what keeps a slowed loop
+  slow on a saturated machine: there its ticks come nearly on time, yet the machine stays saturated and
+  its setpoint stream gets holes.
 * **Down at once**: when the setpoint stream had a gap over ``SETPOINT_GAP_LATE_S`` (0.3 s: the stream's
   limit is 0.5 s) and the loop has run ``WINDOW_TICKS // 2`` ticks at its rate. The streamer thread fills
   in at 7 Hz, so such a gap means the whole process went without a CPU that long: the machine is
   saturated, even if the ticks themselves still look nearly on time.
 * **Up**: after ``hold_s`` at a rate without any late tick in the last ``WINDOW_TICKS`` ticks, with every
   one of those ticks finished within ``UP_HEADROOM`` of the faster rate's period, the thread's wait share
-  in that window at most ``WAIT_SHARE_UP`` and the machine's pressure under ``PRESSURE_UP``.
+  in that window at most ``WAIT_SHARE_UP`` and the machine's CPUs less than ``BUSY_UP`` busy.
 * **Back-off**: a step down before a single window at the faster rate went without late ticks (the
   faster rate did not hold) doubles ``hold_s``, up to ``MAX_HOLD_S``: a swarm whose companions all probe
   the faster rate does not fall back into saturation every ``UP_HOLD_S``.
@@ -37,7 +37,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from companion.node.cpu_wait import CpuWait
+from companion.node.cpu_load import CpuLoad
 
 #: ticks looked at for either decision
 WINDOW_TICKS = 20
@@ -47,15 +47,15 @@ LATE_SHARE = 0.15
 DOWN_WINDOWS = 2
 #: ... or when the loop's thread waited for a CPU this share of the window's time, ...
 WAIT_SHARE_LATE = 0.5
-#: ... or more than WAIT_SHARE_UP while some task of the machine waited this share of it. Measured in a
-#: ``ptzcov sim`` on 2 cores (docs/benchmarks.md, step 9): 32 drones at 10 Hz, the machine at 150 %:
-#: thread 0.06–0.39 (median 0.25), machine 0.70–0.75; 64 drones at 3.33 Hz, the machine at 195 %: thread
-#: 0.36–0.55, machine 0.98; 64 drones at 2 Hz: machine 0.66
-PRESSURE_LATE = 0.9
+#: ... or this share while the machine's CPUs were this busy. Measured in a ``ptzcov sim`` on 2 cores
+#: (docs/benchmarks.md, step 9): 32 drones at 10 Hz, thread 0.06–0.39 (median 0.25), CPUs 0.70–0.73
+#: busy; 64 drones at 3.33–5 Hz, thread 0.08–0.55, CPUs 0.96–0.98 busy; 64 drones at 2 Hz, CPUs 0.76
+WAIT_SHARE_BUSY = 0.1
+BUSY_LATE = 0.9
 #: step up only if the thread waited at most this share of the last window's time ...
 WAIT_SHARE_UP = 0.25
-#: ... and the machine less than this
-PRESSURE_UP = 0.8
+#: ... and the CPUs were less busy than this
+BUSY_UP = 0.8
 #: a setpoint gap over this (vehicle s) steps the rate down at once
 SETPOINT_GAP_LATE_S = 0.3
 #: step up only if every tick of the window took at most this fraction of the faster rate's period
@@ -96,11 +96,11 @@ class RateGovernor:
         self._changed_s: float | None = None
         self._probing = False  # stepped up, and no window at this rate has been free of late ticks yet
         self._ticks_at_rate = 0
-        self._window_mark: tuple[float, CpuWait | None] | None = None  # (time, CPU wait) the window began at
+        self._window_mark: tuple[float, CpuLoad | None] | None = None  # (time, CPU load) the window began at
         #: the share of the last window's time the loop's thread waited for a CPU (None: not measured) ...
         self.wait_share: float | None = None
-        #: ... and some task of the machine did
-        self.pressure: float | None = None
+        #: ... and the share of the machine's CPU time that was busy
+        self.machine_busy: float | None = None
 
     @property
     def rate_hz(self) -> float:
@@ -111,15 +111,15 @@ class RateGovernor:
         return 1.0 / self.rate_hz
 
     def observe(self, now_s: float, busy_s: float, late: bool, setpoint_gap_s: float = 0.0,
-                cpu_wait: CpuWait | None = None) -> RateChange | None:
+                cpu_load: CpuLoad | None = None) -> RateChange | None:
         """Book one tick that started at ``now_s`` and took ``busy_s`` (s), whether it was late, the largest
-        setpoint gap since the previous tick (vehicle s) and the CPU wait so far (running totals in the same
-        clock's s; None if not measured). Returns the change when the rate changes (the loop then runs at
-        ``rate_hz``)."""
+        setpoint gap since the previous tick (vehicle s) and the CPU counters now (running totals, the
+        thread's wait in the same clock's s; None if not measured). Returns the change when the rate changes
+        (the loop then runs at ``rate_hz``)."""
         if self._changed_s is None:
             self._changed_s = now_s
         if self._window_mark is None:
-            self._window_mark = (now_s, cpu_wait)
+            self._window_mark = (now_s, cpu_load)
         if (setpoint_gap_s > SETPOINT_GAP_LATE_S and self.divisor < self.max_divisor
                 and self._ticks_at_rate >= WINDOW_TICKS // 2):
             return self._slow_down(now_s, "setpoint gap")
@@ -129,7 +129,7 @@ class RateGovernor:
         self._window_ticks += 1
         self._window_late += int(late)
         if self._window_ticks == WINDOW_TICKS:
-            self._close_window(now_s, cpu_wait)
+            self._close_window(now_s, cpu_load)
             ticks_late = self._window_late >= LATE_SHARE * WINDOW_TICKS - 1e-9
             late_window = ticks_late or self._starved()
             self._late_windows = self._late_windows + 1 if late_window else 0
@@ -140,33 +140,34 @@ class RateGovernor:
         if (self.divisor > 1 and self._on_time >= WINDOW_TICKS and now_s - self._changed_s >= self.hold_s
                 and max(self._busy_s) <= UP_HEADROOM * (self.divisor - 1) / self.nominal_hz
                 and (self.wait_share is None or self.wait_share <= WAIT_SHARE_UP)
-                and (self.pressure is None or self.pressure < PRESSURE_UP)):
+                and (self.machine_busy is None or self.machine_busy < BUSY_UP)):
             change = self._change(now_s, self.divisor - 1, "headroom")
             self._probing = True
             return change
         return None
 
-    def _close_window(self, now_s: float, cpu_wait: CpuWait | None) -> None:
-        """The shares of the window just ended that the thread, and the machine, waited for a CPU; the next
-        window starts now."""
+    def _close_window(self, now_s: float, load: CpuLoad | None) -> None:
+        """The share of the window just ended that the thread waited for a CPU, and the share of the machine's
+        CPU time that was busy; the next window starts now."""
         assert self._window_mark is not None
         start_s, start = self._window_mark
-        self._window_mark = (now_s, cpu_wait)
+        self._window_mark = (now_s, load)
         span_s = now_s - start_s
-        self.wait_share = self.pressure = None
-        if cpu_wait is None or start is None or span_s <= 0.0:
+        self.wait_share = self.machine_busy = None
+        if load is None or start is None or span_s <= 0.0:
             return
-        if cpu_wait.thread_s is not None and start.thread_s is not None:
-            self.wait_share = max(0.0, cpu_wait.thread_s - start.thread_s) / span_s
-        if cpu_wait.machine_s is not None and start.machine_s is not None:
-            self.pressure = max(0.0, cpu_wait.machine_s - start.machine_s) / span_s
+        if load.thread_wait_s is not None and start.thread_wait_s is not None:
+            self.wait_share = max(0.0, load.thread_wait_s - start.thread_wait_s) / span_s
+        if (load.cpus_busy_s is not None and load.cpus_total_s is not None and start.cpus_busy_s is not None
+                and start.cpus_total_s is not None and load.cpus_total_s > start.cpus_total_s):
+            self.machine_busy = (load.cpus_busy_s - start.cpus_busy_s) / (load.cpus_total_s - start.cpus_total_s)
 
     def _starved(self) -> bool:
-        """The last window's thread was short of CPU: by itself, or on a saturated machine."""
+        """The last window's thread was short of CPU: by itself, or while the machine was saturated."""
         if self.wait_share is None:
             return False
         return self.wait_share >= WAIT_SHARE_LATE or (
-            self.pressure is not None and self.pressure >= PRESSURE_LATE and self.wait_share > WAIT_SHARE_UP)
+            self.machine_busy is not None and self.machine_busy >= BUSY_LATE and self.wait_share >= WAIT_SHARE_BUSY)
 
     def _slow_down(self, now_s: float, reason: str) -> RateChange:
         if self._probing:  # stepped up, and the faster rate did not hold: wait longer before the next try

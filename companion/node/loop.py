@@ -15,8 +15,8 @@ within ±10 %), and not at all when the input is missing or older than two perio
 is neither a multiple nor a fraction of the loop's (the grid runs free).
 
 With a ``governor`` (``companion.node.governor.RateGovernor``) the grid loop steps its rate down when its
-ticks keep coming late (or ``setpoint_gap`` reports a hole in the setpoint stream, or ``cpu_wait`` says its
-thread, on a saturated machine, spends much of its time waiting for a CPU) and back up when it has room
+ticks keep coming late (or ``setpoint_gap`` reports a hole in the setpoint stream, or ``cpu_load`` says its
+thread waits for a CPU much of the time, or on a saturated machine) and back up when it has room
 again; ``on_rate_change`` hears of each change.
 
 With ``trigger`` (an ``asyncio.Event``, e.g. set when new position telemetry arrives) the loop ticks when
@@ -38,7 +38,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
 from companion.node.clock import Clock
-from companion.node.cpu_wait import CpuWait
+from companion.node.cpu_load import CpuLoad
 from companion.node.governor import RateChange, RateGovernor
 
 
@@ -87,7 +87,7 @@ class FixedRateLoop:
     def __init__(self, clock: Clock, rate_hz: float, governor: RateGovernor | None = None,
                  on_rate_change: Callable[[RateChange], None] | None = None,
                  setpoint_gap: Callable[[], float] | None = None,
-                 cpu_wait: Callable[[], CpuWait] | None = None) -> None:
+                 cpu_load: Callable[[], CpuLoad] | None = None) -> None:
         if not 0 < rate_hz <= 1000:
             raise ValueError("rate_hz must be in (0, 1000]")
         if governor is not None and governor.nominal_hz != rate_hz:
@@ -97,7 +97,7 @@ class FixedRateLoop:
         self.governor = governor
         self._on_rate_change = on_rate_change
         self._setpoint_gap = setpoint_gap  # the governor's: the largest setpoint gap since the last call
-        self._cpu_wait = cpu_wait  # the governor's: this thread's and the machine's CPU wait so far (clock s)
+        self._cpu_load = cpu_load  # the governor's: this thread's CPU wait and the machine's CPU time so far
         self.stats = LoopStats()
         self._recent: deque[float] = deque(maxlen=RECENT_TICKS)
         self._arrival_s: float | None = None  # phase lock: the input the previous tick read
@@ -135,7 +135,7 @@ class FixedRateLoop:
                 gap = self._setpoint_gap() if self._setpoint_gap is not None else 0.0
                 change = self.governor.observe(now, after - now, late=woke_late or after > next_t,
                                                setpoint_gap_s=gap,
-                                               cpu_wait=self._cpu_wait() if self._cpu_wait is not None else None)
+                                               cpu_load=self._cpu_load() if self._cpu_load is not None else None)
                 if change is not None:
                     self.period_s = self.governor.period_s
                     next_t = now + self.period_s

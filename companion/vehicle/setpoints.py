@@ -208,7 +208,8 @@ class SetpointStreamer:
             if self._last_send_s is not None:
                 gap = now - self._last_send_s
                 self.max_gap_s = max(self.max_gap_s, gap)
-                self._recent_max_gap_s = max(self._recent_max_gap_s, gap)
+                with self._lock:  # take_recent_max_gap_s swaps it under this lock
+                    self._recent_max_gap_s = max(self._recent_max_gap_s, gap)
             self._last_send_s = now
             for fn in extras:
                 try:

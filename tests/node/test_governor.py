@@ -12,14 +12,15 @@ from pathlib import Path
 import pytest
 
 from companion.node.clock import VirtualClock
-from companion.node.cpu_wait import CpuWait
+from companion.node.cpu_load import CpuLoad
 from companion.node.governor import (
+    BUSY_UP,
     DOWN_WINDOWS,
     LATE_SHARE,
     MAX_HOLD_S,
-    PRESSURE_UP,
     SETPOINT_GAP_LATE_S,
     UP_HOLD_S,
+    WAIT_SHARE_BUSY,
     WAIT_SHARE_LATE,
     WAIT_SHARE_UP,
     WINDOW_TICKS,
@@ -244,87 +245,89 @@ def test_the_rate_is_governed_down_to_2_hz_unless_configured_otherwise() -> None
             parse_config(table, "d.toml")
 
 
-def _feed_waiting(gov: RateGovernor, t: float, wait: CpuWait, ticks: int, share: float,
-                  pressure: float | None = None) -> tuple[float, CpuWait, list[RateChange]]:
-    """``ticks`` on-time ticks whose thread waited ``share`` of the time for a CPU while some task of the
-    machine waited ``pressure`` of it (``wait`` running totals, as the kernel keeps them); the changes."""
+def _feed_waiting(gov: RateGovernor, t: float, load: CpuLoad, ticks: int, share: float,
+                  busy: float | None = None) -> tuple[float, CpuLoad, list[RateChange]]:
+    """``ticks`` on-time ticks whose thread waited ``share`` of the time for a CPU while the machine's two
+    CPUs were ``busy`` (``load`` running totals, as the kernel keeps them); the changes made."""
     changes = []
     for _ in range(ticks):
-        change = gov.observe(t, 0.01, late=False, cpu_wait=wait)
+        change = gov.observe(t, 0.01, late=False, cpu_load=load)
         if change is not None:
             changes.append(change)
         p = gov.period_s
-        wait = CpuWait(None if wait.thread_s is None else wait.thread_s + share * p,
-                       None if wait.machine_s is None or pressure is None else wait.machine_s + pressure * p)
+        wait = None if load.thread_wait_s is None else load.thread_wait_s + share * p
+        if busy is None or load.cpus_busy_s is None or load.cpus_total_s is None:
+            load = CpuLoad(wait, load.cpus_busy_s, load.cpus_total_s)
+        else:
+            load = CpuLoad(wait, load.cpus_busy_s + busy * 2 * p, load.cpus_total_s + 2 * p)
         t += p
-    return t, wait, changes
+    return t, load, changes
 
 
-ZERO = CpuWait(0.0, 0.0)
+ZERO = CpuLoad(0.0, 0.0, 0.0)
 
 
 def test_a_thread_that_mostly_waits_for_a_cpu_is_slowed_though_its_ticks_are_on_time() -> None:
     gov = RateGovernor(10.0, 2.0)
-    _, _, changes = _feed_waiting(gov, 0.0, CpuWait(0.0, None), 10 * DOWN_WINDOWS * WINDOW_TICKS,
+    _, _, changes = _feed_waiting(gov, 0.0, CpuLoad(0.0), 10 * DOWN_WINDOWS * WINDOW_TICKS,
                                   share=WAIT_SHARE_LATE + 0.05)
     assert [round(c.to_hz, 3) for c in changes] == [5.0, 3.333, 2.5, 2.0]
     assert all(c.reason == "cpu wait" for c in changes)
-    assert gov.wait_share == pytest.approx(WAIT_SHARE_LATE + 0.05) and gov.pressure is None
+    assert gov.wait_share == pytest.approx(WAIT_SHARE_LATE + 0.05) and gov.machine_busy is None
 
 
 def test_on_a_saturated_machine_a_thread_that_waits_is_slowed_though_its_ticks_are_on_time() -> None:
-    """64 drones on 2 cores: at 3.33 Hz the ticks come nearly on time and the thread waits 0.36–0.55 of the
-    time, but the machine is saturated (some task waiting 98 % of the time): down, window pair by pair,
-    to the floor."""
+    """64 drones on 2 cores: at 3.33–5 Hz the ticks come nearly on time and a companion's thread waits as
+    little as 0.08–0.45 of the time, but the CPUs are 96 % busy: down, window pair by pair, to the floor."""
     gov = RateGovernor(10.0, 2.0)
-    _, _, changes = _feed_waiting(gov, 0.0, ZERO, 10 * DOWN_WINDOWS * WINDOW_TICKS, share=0.4, pressure=0.98)
+    _, _, changes = _feed_waiting(gov, 0.0, ZERO, 10 * DOWN_WINDOWS * WINDOW_TICKS, share=WAIT_SHARE_BUSY + 0.02,
+                                  busy=0.96)
     assert [round(c.to_hz, 3) for c in changes] == [5.0, 3.333, 2.5, 2.0]
     assert all(c.reason == "cpu wait" for c in changes)
-    assert gov.pressure == pytest.approx(0.98)
+    assert gov.machine_busy == pytest.approx(0.96)
 
 
 def test_a_busy_machine_that_leaves_the_thread_a_cpu_keeps_the_rate() -> None:
-    """32 drones at 10 Hz on two cores: the thread waits up to 0.39 of the time while the machine is at
-    0.75; a saturated machine whose thread barely waits (another process is the one starved); and a window
-    of heavy waiting between calm ones (a burst): no change, ever."""
-    for share, pressure in ((0.39, 0.75), (WAIT_SHARE_UP, 0.99)):
+    """32 drones at 10 Hz on two cores: the thread waits up to 0.39 of the time while the CPUs are 0.73
+    busy; a saturated machine whose thread hardly waits (a many-core board, another process busy); and a
+    window of heavy waiting between calm ones (a burst): no change, ever."""
+    for share, busy in ((0.39, 0.73), (WAIT_SHARE_BUSY - 0.05, 0.99)):
         gov = RateGovernor(10.0, 2.0)
-        _, _, changes = _feed_waiting(gov, 0.0, ZERO, 50 * WINDOW_TICKS, share=share, pressure=pressure)
+        _, _, changes = _feed_waiting(gov, 0.0, ZERO, 50 * WINDOW_TICKS, share=share, busy=busy)
         assert changes == [] and gov.rate_hz == 10.0
     burst = RateGovernor(10.0, 2.0)
-    t, wait, changes = _feed_waiting(burst, 0.0, ZERO, WINDOW_TICKS, share=0.1, pressure=0.5)
+    t, load, changes = _feed_waiting(burst, 0.0, ZERO, WINDOW_TICKS, share=0.1, busy=0.5)
     for _ in range(5):
-        t, wait, heavy = _feed_waiting(burst, t, wait, WINDOW_TICKS, share=0.9, pressure=1.0)
-        t, wait, calm = _feed_waiting(burst, t, wait, WINDOW_TICKS, share=0.1, pressure=0.5)
+        t, load, heavy = _feed_waiting(burst, t, load, WINDOW_TICKS, share=0.9, busy=1.0)
+        t, load, calm = _feed_waiting(burst, t, load, WINDOW_TICKS, share=0.1, busy=0.5)
         changes += heavy + calm
     assert changes == []
 
 
 def test_no_step_up_while_the_thread_or_the_machine_is_still_short_of_cpu() -> None:
     """Slowed to 2 Hz, on time, with room in every tick: the rate comes back only once the thread's wait
-    is down to WAIT_SHARE_UP and the machine's pressure under PRESSURE_UP."""
+    is down to WAIT_SHARE_UP and the CPUs are less than BUSY_UP busy."""
     gov = RateGovernor(10.0, 2.0)
-    t, wait, _ = _feed_waiting(gov, 0.0, ZERO, 10 * DOWN_WINDOWS * WINDOW_TICKS, share=0.8, pressure=1.0)
+    t, load, _ = _feed_waiting(gov, 0.0, ZERO, 10 * DOWN_WINDOWS * WINDOW_TICKS, share=0.8, busy=1.0)
     assert gov.rate_hz == 2.0
-    t, wait, changes = _feed_waiting(gov, t, wait, int(10 * UP_HOLD_S * 2), share=WAIT_SHARE_UP + 0.05,
-                                     pressure=0.5)
+    t, load, changes = _feed_waiting(gov, t, load, int(10 * UP_HOLD_S * 2), share=WAIT_SHARE_UP + 0.05,
+                                     busy=0.5)
     assert changes == [] and gov.rate_hz == 2.0
-    t, wait, changes = _feed_waiting(gov, t, wait, int(10 * UP_HOLD_S * 2), share=0.05,
-                                     pressure=PRESSURE_UP + 0.02)
+    t, load, changes = _feed_waiting(gov, t, load, int(10 * UP_HOLD_S * 2), share=0.05, busy=BUSY_UP + 0.02)
     assert changes == [] and gov.rate_hz == 2.0
-    t, wait, changes = _feed_waiting(gov, t, wait, WINDOW_TICKS + 1, share=0.05, pressure=PRESSURE_UP - 0.1)
+    t, load, changes = _feed_waiting(gov, t, load, WINDOW_TICKS + 1, share=0.05, busy=BUSY_UP - 0.1)
     assert [c.reason for c in changes] == ["headroom"] and gov.rate_hz == 2.5
 
 
 def test_without_a_wait_measure_the_governor_goes_by_late_ticks_alone() -> None:
-    for wait in (None, CpuWait(None, None), CpuWait(None, 0.0)):
+    for load in (None, CpuLoad(None), CpuLoad(None, 0.0, 0.0)):
         gov = RateGovernor(10.0, 2.0)
         t = 0.0
         for _ in range(10 * WINDOW_TICKS):  # a saturated machine, but the thread's own wait is unknown
-            assert gov.observe(t, 0.01, late=False, cpu_wait=wait) is None
+            assert gov.observe(t, 0.01, late=False, cpu_load=load) is None
             t += gov.period_s
-            if wait is not None and wait.machine_s is not None:
-                wait = CpuWait(None, wait.machine_s + gov.period_s)
+            if load is not None and load.cpus_total_s is not None and load.cpus_busy_s is not None:
+                load = CpuLoad(None, load.cpus_busy_s + 2 * gov.period_s, load.cpus_total_s + 2 * gov.period_s)
         assert gov.wait_share is None and gov.rate_hz == 10.0
         t, _ = _feed(gov, t, DOWN_WINDOWS * WINDOW_TICKS, overran=True)
         t, up = _until_change(gov, t, overran=False)
@@ -334,49 +337,53 @@ def test_without_a_wait_measure_the_governor_goes_by_late_ticks_alone() -> None:
 def test_the_loop_passes_its_threads_cpu_wait_to_the_governor() -> None:
     waited = [0.0]
 
-    def cpu_wait() -> CpuWait:
+    def cpu_load() -> CpuLoad:
         waited[0] += 0.06  # 60 % of each 0.1 s period
-        return CpuWait(waited[0], None)
+        return CpuLoad(waited[0])
 
     seen: list[RateChange] = []
     loop = FixedRateLoop(VirtualClock(), 10.0, governor=RateGovernor(10.0, 2.0), on_rate_change=seen.append,
-                         cpu_wait=cpu_wait)
+                         cpu_load=cpu_load)
     asyncio.run(loop.run(lambda now, dt: None, asyncio.Event(), max_ticks=DOWN_WINDOWS * WINDOW_TICKS + 5))
     assert [(c.from_hz, c.to_hz, c.reason) for c in seen] == [(10.0, 5.0, "cpu wait")]
     assert loop.stats.overruns == 0
 
 
-def test_the_cpu_wait_meter_reads_the_kernels_counters(tmp_path: Path) -> None:
-    """The thread's run-queue wait (schedstat, ns) and the machine's "some" pressure (PSI, µs) as seconds,
-    scaled to the caller's clock, read afresh from the open files; a kernel without one (no file, or a
-    format the meter does not know) gives None for it, for good, and never an error."""
+def test_the_cpu_load_meter_reads_the_kernels_counters(tmp_path: Path) -> None:
+    """The thread's run-queue wait (schedstat, ns; scaled to the caller's clock) and the machine's busy
+    and total CPU time (/proc/stat's aggregate line, USER_HZ ticks; steal counts as busy), read afresh
+    from the open files; a kernel without one (no file, or a format the meter does not know) gives None
+    for it, for good, and never an error."""
     import os
 
-    from companion.node.cpu_wait import PRESSURE, SCHEDSTAT, CpuWaitMeter
+    from companion.node.cpu_load import PROC_STAT, SCHEDSTAT, CpuLoadMeter
 
-    sched, psi = tmp_path / "schedstat", tmp_path / "cpu"
+    tick_s = 1.0 / os.sysconf("SC_CLK_TCK")
+    sched, stat = tmp_path / "schedstat", tmp_path / "stat"
     sched.write_text("20577568 1500000000 7\n")
-    psi.write_text("some avg10=9.51 avg60=45.36 avg300=62.31 total=4000000\n"
-                   "full avg10=0.00 avg60=0.00 avg300=0.00 total=0\n")
-    meter = CpuWaitMeter(scale=0.5, thread_path=str(sched), machine_path=str(psi))
+    # user nice system idle iowait irq softirq steal guest guest_nice
+    stat.write_text("cpu  100 20 30 800 10 5 5 30 0 0\ncpu0 50 10 15 400 5 2 3 15 0 0\nintr 1 2 3\n")
+    meter = CpuLoadMeter(scale=0.5, thread_path=str(sched), machine_path=str(stat))
     first = meter()
-    assert (first.thread_s, first.machine_s) == (pytest.approx(0.75), pytest.approx(2.0))  # half-speed clock
+    assert first.thread_wait_s == pytest.approx(0.75)  # 1.5 s of wall time on a half-speed clock
+    assert first.cpus_busy_s == pytest.approx(190 * tick_s) and first.cpus_total_s == pytest.approx(1000 * tick_s)
     sched.write_text("20577568 2500000000 9\n")
-    assert meter().thread_s == pytest.approx(1.25)
+    assert meter().thread_wait_s == pytest.approx(1.25)
     meter.close()
-    assert CpuWaitMeter(thread_path=str(tmp_path / "none"), machine_path=str(tmp_path / "none"))() == \
-        CpuWait(None, None)
-    psi.write_text("garbage\n")
-    broken = CpuWaitMeter(thread_path=str(sched), machine_path=str(psi))
-    assert broken().machine_s is None
-    psi.write_text("some avg10=0 avg60=0 avg300=0 total=5\n")
-    assert broken().machine_s is None and broken().thread_s == pytest.approx(2.5)
+    assert CpuLoadMeter(thread_path=str(tmp_path / "none"), machine_path=str(tmp_path / "none"))() == \
+        CpuLoad(None, None, None)
+    stat.write_text("garbage\n")
+    broken = CpuLoadMeter(thread_path=str(sched), machine_path=str(stat))
+    assert broken().cpus_busy_s is None
+    stat.write_text("cpu  1 1 1 1 1 1 1 1 0 0\n")
+    assert broken().cpus_total_s is None and broken().thread_wait_s == pytest.approx(2.5)
     broken.close()
-    if os.path.exists(SCHEDSTAT) and os.path.exists(PRESSURE):  # the real ones: running totals
-        real = CpuWaitMeter()
-        first = real()
+    if os.path.exists(SCHEDSTAT) and os.path.exists(PROC_STAT):  # the real ones: running totals
+        real = CpuLoadMeter()
+        a = real()
         sum(range(200_000))
-        second = real()
+        b = real()
         real.close()
-        for a, b in ((first.thread_s, second.thread_s), (first.machine_s, second.machine_s)):
-            assert a is not None and b is not None and 0.0 <= a <= b
+        for x, y in ((a.thread_wait_s, b.thread_wait_s), (a.cpus_busy_s, b.cpus_busy_s),
+                     (a.cpus_total_s, b.cpus_total_s)):
+            assert x is not None and y is not None and 0.0 <= x <= y
