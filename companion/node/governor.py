@@ -48,8 +48,8 @@ DOWN_WINDOWS = 2
 #: ... or when the loop's thread waited for a CPU this share of the window's time, ...
 WAIT_SHARE_LATE = 0.5
 #: ... or this share while the machine's CPUs were this busy. Measured in a ``ptzcov sim`` on 2 cores
-#: (docs/benchmarks.md, step 9): 32 drones at 10 Hz, thread 0.06–0.39 (median 0.25), CPUs 0.70–0.73
-#: busy; 64 drones at 3.33–5 Hz, thread 0.08–0.55, CPUs 0.96–0.98 busy; 64 drones at 2 Hz, CPUs 0.76
+#: (docs/benchmarks.md, step 9): 32 drones at 10 Hz, thread 0.06–0.39 (median 0.25), CPUs ≈ 0.70–0.73
+#: busy; 64 drones at 3.33–5 Hz, thread 0.08–0.55, CPUs ≈ 0.96–0.98; 64 drones at 2 Hz, CPUs ≈ 0.76
 WAIT_SHARE_BUSY = 0.1
 BUSY_LATE = 0.9
 #: step up only if the thread waited at most this share of the last window's time ...

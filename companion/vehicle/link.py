@@ -143,6 +143,7 @@ class VehicleLink:
         self._mavlink: Any = None  # the generated dialect module
         self._send_lock = threading.Lock()
         self._state_lock = threading.Lock()
+        self._connection_lock = threading.Lock()
         self._tracker = StateTracker(config.origin)
         self._rates = RateMeter()
         self._loss = LossMeter()
@@ -736,21 +737,22 @@ class VehicleLink:
         self._reader_wake.clear()
 
     def _check_connection(self) -> None:
-        last = self._tracker.last_heartbeat_s
-        alive = last is not None and time.monotonic() - last <= self.config.heartbeat_timeout_s
-        if alive and not self._connected and last is not None and self.autopilot is not None:
-            if self._rates.total > 0 and self._had_connection:
-                self._reconnects += 1
-                log.warning("link to system %s back", self.target_system)
-                threading.Thread(target=self.request_streams, daemon=True).start()
-            self._had_connection = True
-        elif not alive and self._connected:
-            log.warning(
-                "link to system %s lost (no HEARTBEAT for %.1f s)",
-                self.target_system,
-                self.config.heartbeat_timeout_s,
-            )
-        self._connected = alive
+        with self._connection_lock:  # the reader and a draining loop may both check
+            last = self._tracker.last_heartbeat_s
+            alive = last is not None and time.monotonic() - last <= self.config.heartbeat_timeout_s
+            if alive and not self._connected and last is not None and self.autopilot is not None:
+                if self._rates.total > 0 and self._had_connection:
+                    self._reconnects += 1
+                    log.warning("link to system %s back", self.target_system)
+                    threading.Thread(target=self.request_streams, daemon=True).start()
+                self._had_connection = True
+            elif not alive and self._connected:
+                log.warning(
+                    "link to system %s lost (no HEARTBEAT for %.1f s)",
+                    self.target_system,
+                    self.config.heartbeat_timeout_s,
+                )
+            self._connected = alive
 
     _had_connection = False
 
@@ -775,6 +777,8 @@ class VehicleLink:
                 self._tracker.update(msg, received_s)
         if mtype == "HEARTBEAT" and from_autopilot:
             self._watch_mode()
+            if not self._connected:  # the heartbeat that ends a loss: counted now, as health() sees it
+                self._check_connection()
         elif mtype == "GLOBAL_POSITION_INT":
             self.home_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
             self.position_updates += 1
