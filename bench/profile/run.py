@@ -7,7 +7,8 @@ free ports, waits until every companion writes covering ticks, then, over the sa
 
 * CPU, voluntary context switches and run-queue wait (schedstat) per thread of every companion, from
   ``/proc/<pid>/task`` (averaged over the companions, by thread name), the machine's CPU pressure (PSI
-  "some") and the CPU of every other process of the sim;
+  "some") and busy share (``companion.node.cpu_load``, what the tick-rate governor reads) and the CPU of
+  every other process of the sim;
 * ``py-spy record`` (``pip install py-spy``; skipped with a note if it is missing) on one companion's
   threads, aggregated here: the inclusive share of each function in that companion's busy samples of
   its main thread (the control tick), and the top leaf lines.
@@ -35,6 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "swarm"))
 from ports import free_tcp_port, free_udp_block
 from procstat import tree
 from scenario import grid_scenario
+
+from companion.node.cpu_load import CpuLoadMeter
 
 _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 #: py-spy frames that mean "waiting", not working
@@ -157,11 +160,13 @@ def main() -> None:
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         before = {pid: _threads(pid) for pid in companions}
         others = {p.pid: p for p in procs if p.role != "companion"}
-        pressure0 = _cpu_pressure_s()
+        pressure0, machine = _cpu_pressure_s(), CpuLoadMeter()
+        load0 = machine()
         t0 = time.monotonic()
         time.sleep(args.seconds)
         span = time.monotonic() - t0
-        pressure1 = _cpu_pressure_s()
+        pressure1, load1 = _cpu_pressure_s(), machine()
+        machine.close()
         after = {pid: _threads(pid) for pid in companions}
         others_after = {p.pid: p for p in tree(sim.pid) if p.role != "companion"}
         if spy_proc is not None:
@@ -189,6 +194,10 @@ def main() -> None:
     report.append(f"  {sum(c[0] for c in by_name.values()):6.2f} % CPU in all")
     if pressure0 is not None and pressure1 is not None:
         report.append(f"machine CPU pressure (some): {100.0 * (pressure1 - pressure0) / span:.1f} % of the window")
+    busy0, total0, busy1, total1 = load0.cpus_busy_s, load0.cpus_total_s, load1.cpus_busy_s, load1.cpus_total_s
+    if busy0 is not None and total0 is not None and busy1 is not None and total1 is not None and total1 > total0:
+        share = (busy1 - busy0) / (total1 - total0)
+        report.append(f"machine CPUs busy (the governor's signal): {100.0 * share:.1f} % of their time")
     report.append("the rest of the sim:")
     for pid, p in sorted(others_after.items()):
         if pid in others:

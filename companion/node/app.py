@@ -70,7 +70,7 @@ class CompanionApp:
         governor = (RateGovernor(rate, config.min_rate_hz)
                     if config.adaptive_rate and not config.tick_on_telemetry else None)
         # the loop's thread (this one: the event loop runs here) measures its own wait for a CPU
-        self._cpu_load = CpuLoadMeter(scale=config.time_scale)
+        self._cpu_load = CpuLoadMeter(scale=config.time_scale) if governor is not None else None
         self.loop_runner = FixedRateLoop(self.clock, rate, governor=governor, on_rate_change=self._on_rate_change,
                                          setpoint_gap=self._recent_setpoint_gap_s, cpu_load=self._cpu_load)
         self._actions: asyncio.Queue[tuple[str, Any]] = asyncio.Queue()
@@ -242,7 +242,8 @@ class CompanionApp:
             return 0
         finally:
             self._unwatch_telemetry()  # on the loop thread, before the link closes the socket
-            self._cpu_load.close()
+            if self._cpu_load is not None:
+                self._cpu_load.close()
             await asyncio.to_thread(self._shutdown)
 
     def _position_arrival(self) -> float | None:

@@ -110,12 +110,18 @@ class RateGovernor:
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
+    @property
+    def needs_cpu_load(self) -> bool:
+        """The next ``observe`` opens or closes a window, the only ticks whose CPU counters are used: the
+        loop reads them then, not at every tick."""
+        return self._window_mark is None or self._window_ticks == WINDOW_TICKS - 1
+
     def observe(self, now_s: float, busy_s: float, late: bool, setpoint_gap_s: float = 0.0,
                 cpu_load: CpuLoad | None = None) -> RateChange | None:
         """Book one tick that started at ``now_s`` and took ``busy_s`` (s), whether it was late, the largest
         setpoint gap since the previous tick (vehicle s) and the CPU counters now (running totals, the
-        thread's wait in the same clock's s; None if not measured). Returns the change when the rate changes
-        (the loop then runs at ``rate_hz``)."""
+        thread's wait in the same clock's s; None if not measured, or not needed: ``needs_cpu_load``).
+        Returns the change when the rate changes (the loop then runs at ``rate_hz``)."""
         if self._changed_s is None:
             self._changed_s = now_s
         if self._window_mark is None:

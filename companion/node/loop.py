@@ -135,7 +135,8 @@ class FixedRateLoop:
                 gap = self._setpoint_gap() if self._setpoint_gap is not None else 0.0
                 change = self.governor.observe(now, after - now, late=woke_late or after > next_t,
                                                setpoint_gap_s=gap,
-                                               cpu_load=self._cpu_load() if self._cpu_load is not None else None)
+                                               cpu_load=self._cpu_load() if self._cpu_load is not None
+                                               and self.governor.needs_cpu_load else None)
                 if change is not None:
                     self.period_s = self.governor.period_s
                     next_t = now + self.period_s

@@ -15,6 +15,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar, Protocol
 
+from companion.vehicle.commands import MAV_RESULT_TEMPORARILY_REJECTED
 from companion.vehicle.errors import CommandError, ControlError, VehicleLinkError
 from companion.vehicle.failsafe import (
     ARDUPILOT_PARAMS,
@@ -171,7 +172,6 @@ def _wait_altitude(link: ControlLink, altitude_m: float, timeout_s: float) -> No
 
 #: PX4: a refused switch to OFFBOARD (TEMPORARILY_REJECTED) is asked again this many times
 OFFBOARD_RETRIES = 2
-MAV_RESULT_TEMPORARILY_REJECTED = 1
 
 
 class Px4Autopilot(Autopilot):

@@ -335,18 +335,20 @@ def test_without_a_wait_measure_the_governor_goes_by_late_ticks_alone() -> None:
 
 
 def test_the_loop_passes_its_threads_cpu_wait_to_the_governor() -> None:
-    waited = [0.0]
+    clock = VirtualClock()
+    reads: list[float] = []
 
     def cpu_load() -> CpuLoad:
-        waited[0] += 0.06  # 60 % of each 0.1 s period
-        return CpuLoad(waited[0])
+        reads.append(clock.now())
+        return CpuLoad(0.6 * clock.now())  # the thread waits 60 % of the time
 
     seen: list[RateChange] = []
-    loop = FixedRateLoop(VirtualClock(), 10.0, governor=RateGovernor(10.0, 2.0), on_rate_change=seen.append,
+    loop = FixedRateLoop(clock, 10.0, governor=RateGovernor(10.0, 2.0), on_rate_change=seen.append,
                          cpu_load=cpu_load)
     asyncio.run(loop.run(lambda now, dt: None, asyncio.Event(), max_ticks=DOWN_WINDOWS * WINDOW_TICKS + 5))
     assert [(c.from_hz, c.to_hz, c.reason) for c in seen] == [(10.0, 5.0, "cpu wait")]
     assert loop.stats.overruns == 0
+    assert len(reads) == 4  # the counters are read where a window opens or closes, not at every tick
 
 
 def test_the_cpu_load_meter_reads_the_kernels_counters(tmp_path: Path) -> None:
