@@ -44,7 +44,8 @@ REASONS = (
     "stale_version",  # operator (epoch, counter) not newer than the one held
     "stale_command",  # operator command older than the accepted age
     "origin_mismatch",  # operator's geodetic origin differs from the drone's own
-    "not_for_us",  # command/view angle addressed to another drone on our key (forged routing)
+    "not_for_us",  # command/view angle addressed to another drone on our key (forged routing); an ack from
+    #                a drone the command did not address
     "table_full",  # neighbour table at its bound
     "app_queue_full",  # application did not drain its event queue
 )

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import secrets
 import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -85,10 +86,13 @@ class OperatorClient:
         self._lock = threading.Lock()
         self.store = SignedStore()
         self.drops = DropCounters()
-        self._acks: dict[int, dict[int, Ack]] = {}
+        # command id -> (the drones it addressed, None for "all"; their acks by drone id)
+        self._acks: dict[int, tuple[frozenset[int] | None, dict[int, Ack]]] = {}
         self._session: zenoh.Session | None = None
         self._decls: list[Any] = []
-        self._next_cid = int(time.time() * 1000) & ((1 << 62) - 1)
+        # Acks are matched by command id alone, and two operator processes started together (the CLI's land
+        # and rtl side by side) must not share one: a random start, not the clock's milliseconds.
+        self._next_cid = secrets.randbits(62)
 
     # ------------------------------------------------------------------ lifecycle
     def open(self, discover_timeout_s: float = 0.5) -> OperatorClient:
@@ -222,8 +226,13 @@ class OperatorClient:
             if not isinstance(a, Ack) or a.drone_id != pk.drone_id:
                 return self.drops.count("key_mismatch")
             with self._lock:
-                if a.command_id in self._acks:
-                    self._acks[a.command_id].setdefault(a.drone_id, a)
+                entry = self._acks.get(a.command_id)
+                if entry is None:
+                    return None
+                addressed, acks = entry
+                if addressed is not None and a.drone_id not in addressed:
+                    return self.drops.count("not_for_us")
+                acks.setdefault(a.drone_id, a)
         except InvalidMessage as e:
             self.drops.count(e.reason)
         except Exception:
@@ -249,9 +258,10 @@ class OperatorClient:
             expect = self.alive_ids() if target == keys.ALL else {int(target)}
         want = set(expect)
         with self._lock:
-            self._next_cid += 1
+            self._next_cid = (self._next_cid + 1) & ((1 << 62) - 1)
             cid = self._next_cid
-            self._acks[cid] = {}
+            acks: dict[int, Ack] = {}
+            self._acks[cid] = (None if target == keys.ALL else frozenset({int(target)}), acks)
         e, c = self._version()
         cmd = Command(boot_id=e, seq=c, t=self.now(), command_id=cid, action=action, target=target,
                       limits=self.cfg.limits)
@@ -265,16 +275,17 @@ class OperatorClient:
             resend_at = min(deadline, time.monotonic() + retry_s)
             while time.monotonic() < resend_at:
                 with self._lock:
-                    got = dict(self._acks[cid])
+                    got = dict(acks)
                 if want <= set(got):
                     break
                 time.sleep(0.01)
             with self._lock:
-                got = dict(self._acks[cid])
+                got = dict(acks)
             if want <= set(got) or time.monotonic() >= deadline:
                 break
         with self._lock:
-            res.acks = dict(self._acks.pop(cid))
+            self._acks.pop(cid)
+            res.acks = dict(acks)
         res.missing = want - set(res.acks)
         return res
 

@@ -24,7 +24,7 @@ from mesh.config import MeshConfig, open_session
 from mesh.events import CommandReceived, ConfigChanged
 from mesh.messages import Command, DensityConfig, ViewAngleConfig, encode
 from mesh.node import DroneMeshNode
-from mesh.operator import OperatorClient
+from mesh.operator import CommandResult, OperatorClient
 from mesh.signing import generate_keypair, load_private_key, sign
 from tests.mesh.helpers import (
     DRONE_PROC,
@@ -291,3 +291,45 @@ def test_peer_full_mesh_for_small_swarms() -> None:
         assert len(b.session.info.peers_zid()) == 2 and len(c.session.info.peers_zid()) == 2
         # Only adjacent footprints overlap: 1-2 and 2-3.
         assert [x.drone_id for x in c.neighbours.coverage_neighbours(fps[2], c.now())] == [2]
+
+
+def test_two_operators_commanding_at_once_each_collect_only_their_own_drones_acks(
+        router: str, opkey: tuple[Path, Path]) -> None:
+    """The CLI's ``land --drone 1`` and ``rtl --drone 2`` run side by side. Acks are matched by command id,
+    so even if both operators picked the same id, neither may count the other's drone (CI once saw the rtl's
+    ack in the land's table)."""
+    sw = new_swarm()
+    cfg = client_cfg(router, sw, opkey[1])
+    sk = load_private_key(opkey[0])
+    stop = threading.Event()
+    with DroneMeshNode(cfg, 1, origin=ORIGIN) as n1, DroneMeshNode(cfg, 2, origin=ORIGIN) as n2, \
+            OperatorClient(cfg, sk) as op_a, OperatorClient(cfg, sk) as op_b:
+        assert op_a._next_cid != op_b._next_cid  # two clients opened together start apart
+        op_b._next_cid = op_a._next_cid  # the worst case: the same id for both commands
+        seen: tuple[list[Command], list[Command]] = ([], [])
+        threads = [threading.Thread(target=_acker, args=(n, stop, s)) for n, s in zip((n1, n2), seen, strict=True)]
+        for th in threads:
+            th.start()
+        try:
+            assert wait_until(lambda: op_a.alive_ids() == {1, 2} and op_b.alive_ids() == {1, 2}, 5)
+            results: dict[str, CommandResult] = {}
+
+            def send(op: OperatorClient, action: str, drone: int) -> None:
+                results[action] = op.command(action, drone, timeout_s=5)
+
+            runs = [threading.Thread(target=send, args=(op_a, "land", 1)),
+                    threading.Thread(target=send, args=(op_b, "rtl", 2))]
+            for th in runs:
+                th.start()
+            for th in runs:
+                th.join(10)
+        finally:
+            stop.set()
+            for th in threads:
+                th.join(5)
+        land, rtl = results["land"], results["rtl"]
+        assert land.command.command_id == rtl.command.command_id
+        assert set(land.acks) == {1} and land.acks[1].detail == "land", land
+        assert set(rtl.acks) == {2} and rtl.acks[2].detail == "rtl", rtl
+        assert op_a.drops["not_for_us"] >= 1 and op_b.drops["not_for_us"] >= 1
+    assert [c.action for c in seen[0]] == ["land"] and [c.action for c in seen[1]] == ["rtl"]
