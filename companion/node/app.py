@@ -688,18 +688,20 @@ class CompanionApp:
             self.record.write("stats", t=self.t(), drops=self.node.drops.snapshot(), ticks=stats.ticks,
                               overruns=stats.overruns, setpoint_gap_s=link.streamer.max_gap_s * k,
                               tick_rate_target_hz=round(self.loop_runner.rate_hz, 3),
-                              cpu_wait_share=None if gov is None or gov.wait_share is None
-                              else round(gov.wait_share, 3),
-                              machine_cpu_busy=None if gov is None or gov.machine_busy is None
-                              else round(gov.machine_busy, 3),
+                              cpu_wait_share=_rounded(None if gov is None else gov.wait_share, 3),
+                              machine_cpu_busy=_rounded(None if gov is None else gov.machine_busy, 3),
+                              command_resends=h.command_resends, link_loss_fraction=round(h.loss_fraction, 3),
                               states_superseded=self.node.superseded_states,
                               states_far_deferred=self.node.far_states_deferred,
-                              phase_error_ms=None if stats.phase_error_s is None
-                              else round(1e3 * stats.phase_error_s, 2))
+                              phase_error_ms=_rounded(stats.phase_error_s and 1e3 * stats.phase_error_s, 2))
 
     @property
     def in_control_state(self) -> bool:
         return self.state in IN_CONTROL
+
+
+def _rounded(value: float | None, digits: int) -> float | None:
+    return None if value is None else round(value, digits)
 
 
 async def _next_or_stop(aw: Awaitable[T], stop: asyncio.Event) -> T | None:

@@ -262,6 +262,7 @@ class VehicleLink:
             unsigned_rejected=getattr(signing, "reject_count", 0) if signing else 0,
             send_errors=self._send_errors,
             loss_fraction=self._loss.fraction,
+            command_resends=self.commands.resends,
         )
 
     @property

@@ -91,6 +91,7 @@ class LinkHealth:
     unsigned_rejected: int = 0
     send_errors: int = 0
     loss_fraction: float = 0.0  # of the target's frames, from sequence-number gaps over the last window
+    command_resends: int = 0  # COMMAND_LONG tries after the first: each an ACK that came too late or not at all
 
 
 class LossMeter:

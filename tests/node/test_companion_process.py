@@ -125,5 +125,7 @@ def test_start_cover_refuse_bad_map_and_shut_down_holding(stack: dict) -> None:
     # reached the socket (at --speed 2 the lead is 5 ms; a free grid is anywhere in 0–50 ms)
     stats = [r for r in recs if r["type"] == "stats"]
     assert stats[-1]["phase_error_ms"] is not None and abs(stats[-1]["phase_error_ms"]) < 10.0, stats[-1]
+    # the link's health goes in the record too: nothing is lost on loopback
+    assert stats[-1]["link_loss_fraction"] < 0.05 and isinstance(stats[-1]["command_resends"], int), stats[-1]
     latencies = [t["telemetry_to_setpoint_ms"] for t in ticks[len(ticks) // 2:]]
     assert statistics.median(latencies) < 20.0, latencies

@@ -75,7 +75,7 @@ def test_a_commands_answer_is_read_at_once_though_the_reader_stays_away_for_a_sl
         for _ in range(5):
             link.set_message_interval("ATTITUDE", 10.0)
             time.sleep(0.2)
-        assert link.commands.resends == 0
+        assert link.commands.resends == 0 and link.health().command_resends == 0
 
 
 @pytest.mark.timeout(60)
