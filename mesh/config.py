@@ -40,6 +40,14 @@ from mesh.messages import DEFAULT_LIMITS, Limits
 SINGLE_WORKER_RUNTIME = ("(app: (worker_threads: 1, max_blocking_threads: 1), acc: (handover: app), "
                          "tx: (handover: app), rx: (handover: app), net: (handover: app))")
 
+# The router's runtime: the same single worker, but transmission on a thread of its own. A router forwards a
+# CongestionControl.BLOCK message by waiting, on the thread that received it, for room in the destination's
+# queue; only the tx task frees that room. On one shared worker the tx task then never runs: nothing goes
+# out to anyone until the clients' leases expire (with shared memory off, tests/hostile/test_fuzz_mesh.py's
+# flood cut the companion off for 2 s; see eclipse-zenoh/zenoh#1876). One more thread, in one process.
+ROUTER_RUNTIME = ("(app: (worker_threads: 1, max_blocking_threads: 1), acc: (handover: app), "
+                  "tx: (worker_threads: 1), rx: (handover: app), net: (handover: app))")
+
 
 @dataclass(frozen=True)
 class TlsConfig:
@@ -66,6 +74,7 @@ class MeshConfig:
     gossip: bool = True
     timestamping: bool = True
     connect_retry_ms: int = 200
+    shared_memory: bool = False  # Zenoh's shared-memory transport between processes on one host
     tls: TlsConfig | None = None
     user: str | None = None
     password: str | None = None
@@ -165,6 +174,7 @@ class MeshConfig:
             # A node opened before its peer listens would otherwise wait the 1 s default between tries.
             "connect/retry": retry,
             "listen/retry": retry,
+            "transport/shared_memory/enabled": self.shared_memory,
         }
         if self.multicast_scouting:
             s["scouting/multicast/interface"] = self.multicast_interface

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from mesh.config import SINGLE_WORKER_RUNTIME, MeshConfig  # noqa: E402
+from mesh.config import ROUTER_RUNTIME, SINGLE_WORKER_RUNTIME, MeshConfig  # noqa: E402
 
 
 def free_port() -> int:
@@ -55,8 +55,9 @@ def one_run(n: int, window_s: float, env: dict[str, str]) -> dict[str, float]:
     procs: list[subprocess.Popen[bytes]] = []
     try:
         # Children exit when our pipes close, so nothing outlives a killed benchmark.
+        router_env = dict(env, ZENOH_RUNTIME=ROUTER_RUNTIME) if "ZENOH_RUNTIME" in env else env
         router = subprocess.Popen([sys.executable, "-m", "mesh.router", "--listen", ep, "--exit-on-stdin-eof"],
-                                  cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  cwd=ROOT, env=router_env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                   stderr=subprocess.DEVNULL)
         procs.append(router)
         assert read_line(router, 20).startswith("READY")
@@ -126,7 +127,8 @@ def main() -> int:
     ap.add_argument("--sizes", default="4,16,32")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--window", type=float, default=10.0, help="measurement window per run, s")
-    ap.add_argument("--single-thread-runtime", action="store_true", help="ZENOH_RUNTIME with 1 worker")
+    ap.add_argument("--single-thread-runtime", action="store_true",
+                    help="ZENOH_RUNTIME with 1 worker (the router: ROUTER_RUNTIME)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")

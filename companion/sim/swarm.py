@@ -135,10 +135,11 @@ class Swarm:
         self.stop_event.set()
 
     # ------------------------------------------------------------------ start-up
-    def _env(self) -> dict[str, str]:
+    def _env(self, zenoh_runtime: str | None = None) -> dict[str, str]:
         from mesh.config import SINGLE_WORKER_RUNTIME
 
-        return {"ZENOH_RUNTIME": SINGLE_WORKER_RUNTIME, "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+        return {"ZENOH_RUNTIME": zenoh_runtime or SINGLE_WORKER_RUNTIME, "OPENBLAS_NUM_THREADS": "1",
+                "PYTHONUNBUFFERED": "1"}
 
     def _start_sitl(self) -> int:
         import socket
@@ -167,7 +168,10 @@ class Swarm:
         argv = python_argv("-m", "mesh.router", "--listen", self.o.mesh_listen, "--lease-ms", "2000")
         if large_swarm(self.scenario):
             argv += ["--swarm", SWARM, "--batch-states-hz", f"{LARGE_SWARM_BATCH_HZ * self.o.speed:g}"]
-        child = Child("mesh.router", argv, self.o.run_dir / "logs" / "router.log", self._env(), stdout_pipe=True)
+        from mesh.config import ROUTER_RUNTIME
+
+        child = Child("mesh.router", argv, self.o.run_dir / "logs" / "router.log", self._env(ROUTER_RUNTIME),
+                      stdout_pipe=True)
         self.children.append(child)
         child.wait_ready("READY", 30.0)
 

@@ -71,10 +71,11 @@ def wait(pred: Callable[[], Any], timeout_s: float, step_s: float = 0.2) -> Any:
         time.sleep(step_s)
 
 
-def _mesh_env() -> dict[str, str]:
-    from mesh.config import SINGLE_WORKER_RUNTIME
+def _mesh_env(router: bool = False) -> dict[str, str]:
+    """The environment ``ptzcov sim`` gives its companions, or its router."""
+    from mesh.config import ROUTER_RUNTIME, SINGLE_WORKER_RUNTIME
 
-    return {**ENV, "ZENOH_RUNTIME": SINGLE_WORKER_RUNTIME}
+    return {**ENV, "ZENOH_RUNTIME": ROUTER_RUNTIME if router else SINGLE_WORKER_RUNTIME}
 
 
 @contextlib.contextmanager
@@ -107,7 +108,7 @@ def running_stack(d: Path, *, pki: Path | None = None, mavlink_key: Path | None 
         if pki is not None:
             router_argv += ["--tls-ca", str(pki / "swarm-ca.pem"), "--tls-cert", str(pki / "router.pem"),
                             "--tls-key", str(pki / "router.key"), "--acl", str(pki / "acl.json")]
-        router = Child("router", router_argv, d / "logs" / "router.log", _mesh_env(), stdout_pipe=True)
+        router = Child("router", router_argv, d / "logs" / "router.log", _mesh_env(router=True), stdout_pipe=True)
         children.append(router)
         router.wait_ready("READY", 30)
         if pki is not None:

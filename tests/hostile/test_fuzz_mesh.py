@@ -235,6 +235,8 @@ def test_fuzzed_mesh_messages_never_reach_the_controller(covering: tuple[Stack, 
     # nothing reached the application: no command, view angle or map beyond what the operator did
     after = [e for e in stack.records("event") if e["event"] in ("command", "view_angle", "map")]
     assert after == events_before
+    # and the flood never cut the companion off the mesh (it would have paused: "mesh: silent")
+    assert not [e for e in stack.records("event") if e["event"] in ("mesh", "paused")]
     assert len(stack.records("map")) == maps_before
     # nothing reached the controller: a lone drone throughout (FAR is 50 km away, everyone else invalid)
     ticks = stack.records("tick")
