@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import random
 import selectors
 import shutil
 import signal
@@ -117,6 +118,44 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def free_udp_block(n: int, tries: int = 200) -> int:
+    """The first of n consecutive UDP ports on 127.0.0.1 that are free now and not handed out before by
+    this process. Below the kernel's ephemeral range: a port picked inside it could be taken, before the
+    vehicle model or a companion binds it, by any socket bound to port 0 in between (a bench run once
+    failed with "Address already in use" on a companion's port)."""
+    low = _ephemeral_low() - n
+    for _ in range(tries):
+        base = random.randint(min(20000, low - 1000), low)
+        block = range(base, base + n)
+        if any(p in _handed_out for p in block):
+            continue
+        socks: list[socket.socket] = []
+        try:
+            for p in block:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", p))
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+        _handed_out.update(block)
+        return base
+    raise RuntimeError(f"no block of {n} free UDP ports below {low + n}")
+
+
+_handed_out: set[int] = set()
+
+
+def _ephemeral_low() -> int:
+    """The lowest port the kernel hands to sockets bound to port 0 (Linux default 32768)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
 
 
 def stop_all(children: Sequence[Child], grace_s: float = 5.0) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import socket
 import subprocess
@@ -14,27 +13,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from companion.sim.procs import free_udp_block
+
+__all__ = ["SPEED", "free_tcp_port", "free_udp_block", "run_sim"]
+
 #: the whole stack honours --speed; 2 keeps CI time down and real time within the machine's reach
 SPEED = 2.0
-
-
-def free_udp_block(n: int, tries: int = 200) -> int:
-    """The first of n consecutive free UDP ports on 127.0.0.1."""
-    for _ in range(tries):
-        base = random.randint(20000, 60000 - n)
-        socks = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports")
 
 
 def free_tcp_port() -> int:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import time
 from pathlib import Path
 
 import pytest
 
-from companion.sim.procs import Child, python_argv
+from companion.sim.procs import Child, _ephemeral_low, free_udp_block, python_argv
 from companion.sim.swarm import COMPANION_NICE
 
 
@@ -36,3 +37,15 @@ def test_a_niced_child_keeps_its_pid_and_session_and_runs_at_the_lower_priority(
     finally:
         child.stop(grace_s=2.0)
     assert not child.alive()
+
+
+def test_port_blocks_lie_below_the_ephemeral_range_and_never_overlap() -> None:
+    """A block inside the kernel's ephemeral range can be taken by any socket bound to port 0 between the
+    pick and the vehicle model's bind; two blocks of one process must not share a port."""
+    blocks = [range(b, b + 64) for b in (free_udp_block(64) for _ in range(20))]
+    assert all(b.stop <= _ephemeral_low() for b in blocks)
+    ports = [p for b in blocks for p in b]
+    assert len(ports) == len(set(ports))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # port 0: the kernel's pick
+        s.bind(("127.0.0.1", 0))
+        assert not any(s.getsockname()[1] in b for b in blocks)
