@@ -112,7 +112,11 @@ def test_polled_states_wait_in_zenoh_until_drained_then_pass_the_same_checks(rou
         time.sleep(0.5)
         assert node.neighbours.all(node.now()) == [] and node.drops.total() == 0  # nothing taken yet
         taken: list[int] = []
-        assert wait_until(lambda: taken.append(node.drain_states()) or len(node.neighbours.all(node.now())) == 2, 5)
+        def drained_both() -> bool:
+            taken.append(node.drain_states())
+            return len(node.neighbours.all(node.now())) == 2
+
+        assert wait_until(drained_both, 5)
         assert sum(taken) == 6
         n5 = node.neighbours.get(5, node.now())
         assert n5 is not None and n5.state.seq == 3

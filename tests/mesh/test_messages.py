@@ -238,7 +238,8 @@ def test_star_and_concave_rings_take_the_full_check() -> None:
     assert e.value.reason == "bad_polygon"
     ell = [(0.0, 0.0), (20.0, 0.0), (20.0, 10.0), (10.0, 10.0), (10.0, 20.0), (0.0, 20.0)]
     assert not strictly_convex(ell)
-    assert decode(_wire_with_footprint(ell), expect_kind="state").footprint == tuple(ell)
+    msg = decode(_wire_with_footprint(ell), expect_kind="state")
+    assert isinstance(msg, DroneState) and msg.footprint == tuple(ell)
 
 
 def _wire_with_footprint(fp: list[tuple[float, float]]) -> bytes:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import msgpack
 import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
@@ -63,7 +65,11 @@ def test_a_configuration_held_byte_for_byte_is_not_verified_again(monkeypatch: p
     monkeypatch.setattr(n, "now", lambda: 2e9)
     calls = []
     real_verify = node_module.verify
-    monkeypatch.setattr(node_module, "verify", lambda *a, **k: calls.append(1) or real_verify(*a, **k))
+    def counting_verify(*a: Any, **k: Any) -> Any:
+        calls.append(1)
+        return real_verify(*a, **k)
+
+    monkeypatch.setattr(node_module, "verify", counting_verify)
     key = keys.view_angle_key("s", 1)
     first = sign(ViewAngleConfig(boot_id=1, seq=1, t=1e9, drone_id=1, yaw=1.0), key, SK)
     assert n.offer_config(key, first) is None and len(calls) == 1
@@ -171,7 +177,8 @@ def test_coverage_neighbours_go_to_the_controller_without_a_polygon() -> None:
     tb.set_alive(2, True)
     (n,) = tb.coverage_neighbours(square(0, 0, 10), 1000.0)
     assert mesh_to_controller_neighbour(n, True).footprint is None
-    assert mesh_to_controller_neighbour(n, False).footprint.is_empty  # avoidance only
+    avoided = mesh_to_controller_neighbour(n, False).footprint
+    assert avoided is not None and avoided.is_empty  # avoidance only
 
 
 def _convex_ring(cx: float, cy: float, half_l: float, half_w: float, turn: float, skew: float,

@@ -7,7 +7,7 @@ import socket
 import statistics
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -78,7 +78,7 @@ def stack(tmp_path: Path) -> Iterator[dict]:
         stop_all([c for c in children if c.name != "companion"])
 
 
-def _wait(pred, timeout_s: float) -> bool:  # type: ignore[no-untyped-def]
+def _wait(pred: Callable[[], object], timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if pred():

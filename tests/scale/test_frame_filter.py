@@ -4,6 +4,7 @@ the loss meter) is read only from exactly one frame."""
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import pytest
 
@@ -16,14 +17,14 @@ def _frame_id(data: bytes) -> int | None:
 
 
 @pytest.fixture(scope="module")
-def mavlink2():  # type: ignore[no-untyped-def]
+def mavlink2() -> Any:
     os.environ["MAVLINK20"] = "1"
     from pymavlink.dialects.v20 import ardupilotmega as m
 
     return m
 
 
-def _pack(m, msg, signed: bool = False, seq: int = 0) -> bytes:  # type: ignore[no-untyped-def]
+def _pack(m: Any, msg: Any, signed: bool = False, seq: int = 0) -> bytes:
     mav = m.MAVLink(None, srcSystem=7, srcComponent=190)
     mav.seq = seq
     if signed:
@@ -34,7 +35,7 @@ def _pack(m, msg, signed: bool = False, seq: int = 0) -> bytes:  # type: ignore[
     return bytes(msg.pack(mav))
 
 
-def test_ids_of_single_frames(mavlink2) -> None:  # type: ignore[no-untyped-def]
+def test_ids_of_single_frames(mavlink2: Any) -> None:
     m = mavlink2
     local = m.MAVLink_local_position_ned_message(1, 0, 0, 0, 0, 0, 0)
     gimbal = m.MAVLink_gimbal_device_attitude_status_message(1, 1, 0, 0, (1, 0, 0, 0), 0, 0, 0, 0)
@@ -45,7 +46,7 @@ def test_ids_of_single_frames(mavlink2) -> None:  # type: ignore[no-untyped-def]
     assert _single_frame(_pack(m, local, signed=True, seq=5)) == (m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 7, 190, 5)
 
 
-def test_anything_but_one_whole_frame_goes_to_the_parser(mavlink2) -> None:  # type: ignore[no-untyped-def]
+def test_anything_but_one_whole_frame_goes_to_the_parser(mavlink2: Any) -> None:
     m = mavlink2
     frame = _pack(m, m.MAVLink_local_position_ned_message(1, 0, 0, 0, 0, 0, 0))
     assert _frame_id(frame + frame) is None  # two frames in one datagram

@@ -201,7 +201,8 @@ def test_takeoff_whose_ack_is_lost_goes_on_when_the_resend_is_refused(autopilot:
         link.check_failsafe(override=True)
         ctl.set_fault(0, drop_ack_for=22, drop_ack_count=1)
         link.takeoff(3.0, timeout_s=30.0)
-        assert link.in_control and link.state().z_m is not None and link.state().z_m >= 2.5
+        z_m = link.state().z_m
+        assert link.in_control and z_m is not None and z_m >= 2.5
 
 
 @pytest.mark.timeout(60)
