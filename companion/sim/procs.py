@@ -120,6 +120,9 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
+_handed_out: set[int] = set()  # ports free_udp_block gave this process
+
+
 def free_udp_block(n: int, tries: int = 200) -> int:
     """The first of n consecutive UDP ports on 127.0.0.1 that are free now and not handed out before by
     this process. Below the kernel's ephemeral range: a port picked inside it could be taken, before the
@@ -145,9 +148,6 @@ def free_udp_block(n: int, tries: int = 200) -> int:
         _handed_out.update(block)
         return base
     raise RuntimeError(f"no block of {n} free UDP ports below {low + n}")
-
-
-_handed_out: set[int] = set()
 
 
 def _ephemeral_low() -> int:
