@@ -124,7 +124,11 @@ def test_start_cover_refuse_bad_map_and_shut_down_holding(stack: dict) -> None:
     # the grid locked onto the position telemetry: each setpoint left a few ms after the position it answers
     # reached the socket (at --speed 2 the lead is 5 ms; a free grid is anywhere in 0–50 ms)
     stats = [r for r in recs if r["type"] == "stats"]
-    assert stats[-1]["phase_error_ms"] is not None and abs(stats[-1]["phase_error_ms"]) < 10.0, stats[-1]
+    # judged over the covering records, most of them locked: a record is the value of its second's last
+    # tick, and a tick whose position came 2 periods late runs free (None; a loaded CI run once ended so)
+    covering = [r for r in stats if ticks[0]["t"] <= r["t"] <= ticks[-1]["t"]]
+    locked = [r["phase_error_ms"] for r in covering if r["phase_error_ms"] is not None]
+    assert covering and len(locked) > len(covering) / 2 and abs(locked[-1]) < 10.0, covering
     # the link's health goes in the record too: nothing is lost on loopback
     assert stats[-1]["link_loss_fraction"] < 0.05 and isinstance(stats[-1]["command_resends"], int), stats[-1]
     latencies = [t["telemetry_to_setpoint_ms"] for t in ticks[len(ticks) // 2:]]
