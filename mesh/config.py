@@ -220,5 +220,7 @@ def _load_json5_object(path: str) -> Any:
 
 
 def open_session(cfg: MeshConfig) -> zenoh.Session:
-    """Open a Zenoh session from `cfg`. Use it as a context manager or close() it (exit hang otherwise)."""
+    """Open a Zenoh session from `cfg`. Use it as a context manager or close() it (exit hang otherwise).
+    With RUST_LOG set (e.g. ``zenoh_transport=debug``) Zenoh's own log goes to stderr (docs/mesh.md)."""
+    zenoh.try_init_log_from_env()  # once per process; nothing without RUST_LOG
     return zenoh.open(cfg.to_zenoh_config())

@@ -20,8 +20,6 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
-import zenoh
-
 from mesh.config import MeshConfig, TlsConfig, open_session
 
 
@@ -75,7 +73,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             stop.set()
 
         threading.Thread(target=wait_eof, daemon=True).start()
-    zenoh.try_init_log_from_env()  # RUST_LOG=zenoh_transport=debug: Zenoh's own log on stderr (docs/mesh.md)
     with open_session(cfg) as session:
         batcher = None
         if a.batch_states_hz is not None:

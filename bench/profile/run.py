@@ -37,9 +37,8 @@ from ports import free_tcp_port, free_udp_block
 from procstat import tree
 from scenario import grid_scenario
 
-from companion.node.cpu_load import CpuLoadMeter
+from companion.node.cpu_load import CLOCK_TICK_S, CpuLoadMeter
 
-_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 #: py-spy frames that mean "waiting", not working
 _IDLE = ("select (", "wait (threading", "_worker (concurrent", "poll (", "sleep (")
 
@@ -62,7 +61,7 @@ def _threads(pid: int) -> dict[int, tuple[str, float, int, float]]:
             continue
         fields = stat[stat.rindex(")") + 2 :].split()
         vol = int(status.split("voluntary_ctxt_switches:")[1].split()[0])
-        out[int(tid)] = (name, (int(fields[11]) + int(fields[12])) * _TICK_S, vol, int(schedstat[1]) * 1e-9)
+        out[int(tid)] = (name, (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S, vol, int(schedstat[1]) * 1e-9)
     return out
 
 
@@ -194,9 +193,8 @@ def main() -> None:
     report.append(f"  {sum(c[0] for c in by_name.values()):6.2f} % CPU in all")
     if pressure0 is not None and pressure1 is not None:
         report.append(f"machine CPU pressure (some): {100.0 * (pressure1 - pressure0) / span:.1f} % of the window")
-    busy0, total0, busy1, total1 = load0.cpus_busy_s, load0.cpus_total_s, load1.cpus_busy_s, load1.cpus_total_s
-    if busy0 is not None and total0 is not None and busy1 is not None and total1 is not None and total1 > total0:
-        share = (busy1 - busy0) / (total1 - total0)
+    share = load1.busy_share_since(load0)
+    if share is not None:
         report.append(f"machine CPUs busy (the governor's signal): {100.0 * share:.1f} % of their time")
     report.append("the rest of the sim:")
     for pid, p in sorted(others_after.items()):

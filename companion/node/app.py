@@ -693,7 +693,8 @@ class CompanionApp:
                               command_resends=h.command_resends, link_loss_fraction=round(h.loss_fraction, 3),
                               states_superseded=self.node.superseded_states,
                               states_far_deferred=self.node.far_states_deferred,
-                              phase_error_ms=_rounded(stats.phase_error_s and 1e3 * stats.phase_error_s, 2))
+                              phase_error_ms=_rounded(None if stats.phase_error_s is None
+                                                      else 1e3 * stats.phase_error_s, 2))
 
     @property
     def in_control_state(self) -> bool:

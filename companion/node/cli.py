@@ -45,9 +45,6 @@ def companion_command(config_path: Path, check: bool) -> None:
     from companion.node.logs import setup_logging
 
     setup_logging(config.drone_id, config.log_level, config.log_format)
-    import zenoh
-
-    zenoh.try_init_log_from_env()  # RUST_LOG=zenoh_transport=debug: Zenoh's own log on stderr (docs/mesh.md)
     sys.exit(asyncio.run(_main(CompanionApp(config))))
 
 

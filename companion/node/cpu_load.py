@@ -28,9 +28,22 @@ class CpuLoad:
     cpus_busy_s: float | None = None
     cpus_total_s: float | None = None
 
+    def wait_share_since(self, start: CpuLoad, span_s: float) -> float | None:
+        """The share of ``span_s`` (the caller's clock) the thread waited for a CPU since ``start``."""
+        if self.thread_wait_s is None or start.thread_wait_s is None or span_s <= 0.0:
+            return None
+        return max(0.0, self.thread_wait_s - start.thread_wait_s) / span_s
 
-#: /proc/stat's unit (s): USER_HZ
-_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
+    def busy_share_since(self, start: CpuLoad) -> float | None:
+        """The share of the machine's CPU time since ``start`` that was busy."""
+        if (self.cpus_busy_s is None or self.cpus_total_s is None or start.cpus_busy_s is None
+                or start.cpus_total_s is None or self.cpus_total_s <= start.cpus_total_s):
+            return None
+        return (self.cpus_busy_s - start.cpus_busy_s) / (self.cpus_total_s - start.cpus_total_s)
+
+
+#: the unit (s) of /proc/stat and /proc/<pid>/stat CPU times: USER_HZ
+CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
 
 
 def _schedstat_wait_s(text: bytes) -> tuple[float, ...]:
@@ -44,7 +57,7 @@ def _cpu_times_s(text: bytes) -> tuple[float, ...]:
         raise ValueError("no aggregate cpu line")
     user, nice, system, idle, iowait, irq, softirq, steal = (int(f) for f in fields[1:9])
     busy = user + nice + system + irq + softirq + steal
-    return busy * _TICK_S, (busy + idle + iowait) * _TICK_S
+    return busy * CLOCK_TICK_S, (busy + idle + iowait) * CLOCK_TICK_S
 
 
 class _Counter:

@@ -158,15 +158,11 @@ class RateGovernor:
         assert self._window_mark is not None
         start_s, start = self._window_mark
         self._window_mark = (now_s, load)
-        span_s = now_s - start_s
-        self.wait_share = self.machine_busy = None
-        if load is None or start is None or span_s <= 0.0:
+        if load is None or start is None:
+            self.wait_share = self.machine_busy = None
             return
-        if load.thread_wait_s is not None and start.thread_wait_s is not None:
-            self.wait_share = max(0.0, load.thread_wait_s - start.thread_wait_s) / span_s
-        if (load.cpus_busy_s is not None and load.cpus_total_s is not None and start.cpus_busy_s is not None
-                and start.cpus_total_s is not None and load.cpus_total_s > start.cpus_total_s):
-            self.machine_busy = (load.cpus_busy_s - start.cpus_busy_s) / (load.cpus_total_s - start.cpus_total_s)
+        self.wait_share = load.wait_share_since(start, now_s - start_s)
+        self.machine_busy = load.busy_share_since(start)
 
     def _starved(self) -> bool:
         """The last window's thread was short of CPU: by itself, or while the machine was saturated."""
