@@ -142,12 +142,11 @@ class Swarm:
                 "PYTHONUNBUFFERED": "1"}
 
     def _start_sitl(self) -> int:
-        import socket
 
-        from companion.sim.procs import free_port
+        from companion.sim.procs import free_udp_block
 
         o, sc = self.o, self.scenario
-        control = o.control_port or free_port(socket.SOCK_DGRAM)
+        control = o.control_port or free_udp_block(1)
         origin = sc.origin or DEFAULT_ORIGIN
         spawn = ";".join(f"{d.initial.x:g},{d.initial.y:g}" for d in sc.drones)
         argv = python_argv("-m", "sitl_mock", "--instances", str(len(sc.drones)), "--autopilot", o.autopilot,

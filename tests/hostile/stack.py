@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import socket
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -17,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.sim.configs import to_toml
-from companion.sim.procs import Child, free_port, python_argv, stop_all
+from companion.sim.procs import Child, free_port, free_udp_block, python_argv, stop_all
 from tests.node.helpers import good_config
 
 SWARM = "t"
@@ -93,7 +92,7 @@ def running_stack(d: Path, *, pki: Path | None = None, mavlink_key: Path | None 
     children: list[Child] = []
     op = None
     try:
-        vport, control, mesh_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM), free_port()
+        vport, control, mesh_port = free_udp_block(1), free_udp_block(1), free_port()
         sitl_argv = python_argv("-m", "sitl_mock", "--instances", "1", "--base-port", str(vport),
                                 "--local-port-base", str(vehicle_local_port), "--gcs-port", "0", "--control-port", str(control),
                                 "--speed", f"{speed:g}", "--param", "MPC_TKO_SPEED=3")

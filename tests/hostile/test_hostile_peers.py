@@ -76,9 +76,8 @@ def _drops(stack: Stack) -> dict[str, int]:
 
 
 def test_hostile_peers_cannot_steer_the_drone_or_its_vehicle(tmp_path: Path) -> None:
-    import socket
 
-    from companion.sim.procs import free_port
+    from companion.sim.procs import free_udp_block
     from sitl_mock.control import ControlClient
 
     pki = _pki(tmp_path)
@@ -98,7 +97,7 @@ def test_hostile_peers_cannot_steer_the_drone_or_its_vehicle(tmp_path: Path) -> 
 
         sessions.append(s.declare_queryable(f"{keys.swarm_root(SWARM)}/config/**", reply))
 
-    local = free_port(socket.SOCK_DGRAM)
+    local = free_udp_block(1)
     try:
         with running_stack(tmp_path / "run", pki=pki, mavlink_key=mav_key, before_companion=plant_rogue_drone,
                            vehicle_local_port=local) as stack:

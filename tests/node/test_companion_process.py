@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from companion.sim.configs import to_toml
-from companion.sim.procs import Child, free_port, python_argv, stop_all
+from companion.sim.procs import Child, free_port, free_udp_block, python_argv, stop_all
 from tests.node.helpers import good_config
 
 pytestmark = pytest.mark.integration
@@ -44,7 +44,7 @@ def stack(tmp_path: Path) -> Iterator[dict]:
     children: list[Child] = []
     op = None
     try:
-        vport, control, mesh_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM), free_port()
+        vport, control, mesh_port = free_udp_block(1), free_udp_block(1), free_port()
         sitl = Child("sitl", python_argv("-m", "sitl_mock", "--instances", "1", "--base-port", str(vport),
                                          "--local-port-base", "0", "--gcs-port", "0", "--control-port",
                                          str(control), "--speed", "2", "--param", "MPC_TKO_SPEED=3"),

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import selectors
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -17,24 +16,17 @@ from typing import Any
 
 import pytest
 
+from companion.sim.procs import free_udp_block
+
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink: speak MAVLink 2 (gimbal v2 messages, signing)
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def free_udp_ports(n: int) -> list[int]:
-    """n distinct free UDP ports on 127.0.0.1 (bound and released; the OS won't hand them out again soon)."""
-    socks, ports = [], []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-            ports.append(s.getsockname()[1])
-    finally:
-        for s in socks:
-            s.close()
-    return ports
+    """n distinct free UDP ports on 127.0.0.1, none handed out before by this process
+    (``companion.sim.procs.free_udp_block``)."""
+    return [free_udp_block(1) for _ in range(n)]
 
 
 @dataclass
@@ -52,8 +44,7 @@ def start_sitl(instances: int = 1, autopilot: str = "px4", extra: list[str] | No
                control: bool = True, timeout_s: float = 20.0) -> SitlProcess:
     """Start the vehicle model on free ports and wait for its READY line."""
     control_port = free_udp_ports(1)[0] if control else 0
-    base = _contiguous_free(instances, avoid={control_port})
-    local_base = _contiguous_free(instances, avoid=set(range(base, base + instances)) | {control_port})
+    base, local_base = free_udp_block(instances), free_udp_block(instances)  # never overlapping
     ports = list(range(base, base + instances))
     args = [sys.executable, "-m", "sitl_mock", "--instances", str(instances), "--autopilot", autopilot,
             "--base-port", str(base), "--local-port-base", str(local_base), "--gcs-port", "0",
@@ -82,27 +73,6 @@ def start_sitl(instances: int = 1, autopilot: str = "px4", extra: list[str] | No
     finally:
         sel.close()
     return SitlProcess(proc, ports, control_port, line.strip(), args)
-
-
-def _contiguous_free(n: int, avoid: set[int] | None = None) -> int:
-    avoid = avoid or set()
-    for _ in range(50):
-        base = free_udp_ports(1)[0]
-        if base + n > 65000 or any(p in avoid for p in range(base, base + n)):
-            continue
-        socks = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no contiguous free port range")
 
 
 def stop_sitl_proc(proc: subprocess.Popen[str]) -> None:

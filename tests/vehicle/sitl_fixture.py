@@ -5,23 +5,22 @@ from __future__ import annotations
 import contextlib
 import os
 import select
-import socket
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from companion.sim.procs import free_udp_block
 from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink
 
 ORIGIN = GeodeticOrigin(47.397742, 8.545594, 488.0)  # sitl_mock's default home
 
 
 def free_udp_port() -> int:
-    """A UDP port free right now on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A free UDP port on 127.0.0.1, never one handed out before (``companion.sim.procs.free_udp_block``:
+    three bind-to-0 picks in a row can repeat a port, and sitl_mock then fails to bind)."""
+    return free_udp_block(1)
 
 
 @dataclass
