@@ -1,4 +1,4 @@
-"""The ``ptzcov`` command line: one entry point, a sub-command per job (DESIGN §6).
+"""The ``ptzcov`` command line: one entry point, a sub-command per job (docs/cli.md).
 
 Sub-commands live next to the code they drive and are imported only when used, so ``ptzcov --help``
 stays fast and a missing optional piece cannot break unrelated commands.

@@ -14,7 +14,7 @@ from companion.coverage import STATE_VARIABLES, InputError, Scenario
 
 @click.command("eval")
 @click.argument("scenario")
-@click.option("--json", "as_json", is_flag=True, help="Print the DESIGN §5 JSON object on stdout.")
+@click.option("--json", "as_json", is_flag=True, help="Print the JSON object of docs/api.md on stdout.")
 def eval_command(scenario: str, as_json: bool) -> None:
     """Evaluate SCENARIO (a path or a shipped name such as paper-case-2) at its drones' start states."""
     try:

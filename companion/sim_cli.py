@@ -3,7 +3,7 @@
 Without ``--kinematic`` this is the full simulation (``companion.sim.swarm``): the vehicle models, a Zenoh
 router, one companion process per drone and the operator, all on loopback. With ``--kinematic`` it is the
 in-process kinematic simulation (no MAVLink, no mesh). Progress goes to stderr; with ``--json`` stdout
-carries the DESIGN §6 summary object and nothing else.
+carries the summary object (docs/sim.md, "Summary JSON") and nothing else.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The paper's (yaw, pan, tilt) <-> vehicle heading + MAVLink gimbal quaternion, both ways.
 
-Frames (DESIGN §3, ERRATA "What the angles mean on a drone"):
+Frames (docs/architecture.md "Frames and units", docs/errata.md C4 "What the angles mean on a drone"):
 
 * Paper camera frame: R_i = R_tilt(t) R_pan(p) R_yaw(ψ) R_flip maps swarm ENU to the camera frame; camera +z
   is the optical axis, +x the image's right, +y the image's bottom (``companion.coverage.camera.rotation``).

@@ -1,7 +1,8 @@
 """State batches: one message per period carrying every drone's newest state, for large local swarms.
 
 Every neighbour state is a Zenoh delivery, and each delivery costs a receiving process about as much as
-the work it carries (``../shared/notes/scale.md``: ~90 µs, mostly Zenoh's receive path and wake-ups):
+the work it carries (docs/architecture.md, "Costs the design rests on": ~90 µs, mostly Zenoh's receive path
+and wake-ups):
 with N drones each one receives (N − 1) × rate of them, so the mesh grows as N². A ``StateBatcher`` (run
 inside the router process: ``python -m mesh.router --batch-states-hz 10 --swarm S``) subscribes to
 ``drone/*/state``, keeps the newest payload of each drone *unopened*, and every period publishes the

@@ -1,4 +1,4 @@
-"""The mesh key space (DESIGN §8) — build and parse key expressions.
+"""The mesh key space (docs/mesh.md, "Key space") — build and parse key expressions.
 
 ```
 ptzcov/<swarm>/drone/<id>/state          DroneState, unsigned, ~10 Hz

@@ -259,7 +259,7 @@ def _json_like(v: Any, lim: Limits, depth: int, budget: list[int]) -> Any:
 # ------------------------------------------------------------------------------------ messages
 @dataclass(frozen=True)
 class CameraSpec:
-    """Camera intrinsics as in the scenario's [camera] table (DESIGN §4)."""
+    """Camera intrinsics as in the scenario's [camera] table (docs/scenario.md)."""
 
     sensor_length_mm: float  # L_l, along camera y
     sensor_width_mm: float  # L_w, along camera x
@@ -277,7 +277,8 @@ class CameraSpec:
 class DroneState:
     """A drone's own state, published on ``drone/<id>/state`` (unsigned, ~10 Hz).
 
-    Positions in the swarm ENU frame [m], angles [rad] as in DESIGN §3, velocity ENU [m/s],
+    Positions in the swarm ENU frame [m], angles [rad] as in docs/architecture.md ("Frames and units"),
+    velocity ENU [m/s],
     ``speed_limit_m_s`` the drone's own horizontal+vertical speed cap (neighbours grow its
     uncertainty with it), ``footprint`` the camera footprint B_i ∩ Q as (x, y) vertices.
     """
@@ -436,7 +437,7 @@ class Ack:
 
 @dataclass(frozen=True)
 class DensityConfig:
-    """The operator's "where to look" (DESIGN §4), on ``config/density`` — signed.
+    """The operator's "where to look" (docs/scenario.md, "Who holds what"), on ``config/density`` — signed.
 
     ``boot_id``/``seq`` are the operator (epoch, counter): ``version``. ``density`` is an opaque,
     size-capped JSON-like description the coverage engine parses, e.g.

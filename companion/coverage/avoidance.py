@@ -1,11 +1,11 @@
 """Collision avoidance: the repulsive potential of eqs. 30–32 and a discrete-time barrier.
 
 The potential v_ij = (min{0, (d² − R²)/(d² − r²)})² acts for r < d < R; its gradient is added to ∂J/∂p_i
-with the sign of the proof (ERRATA 5: u_p = −ρ(∂J/∂p_i + Σ_j ∂v_ij/∂p_i), repulsive). Distance is 3-D
-(the paper) or horizontal (ERRATA 8: keeps horizontal separation above r).
+with the sign of the proof (docs/errata.md E5: u_p = −ρ(∂J/∂p_i + Σ_j ∂v_ij/∂p_i), repulsive). Distance is 3-D
+(the paper) or horizontal (docs/errata.md E8: keeps horizontal separation above r).
 
 The potential alone is a continuous-time argument: a discrete controller with stale neighbour data can
-jump across d = r, where v_ij drops to 0 (ERRATA 7). The barrier closes that gap: each drone limits its
+jump across d = r, where v_ij drops to 0 (docs/errata.md E7). The barrier closes that gap: each drone limits its
 closing speed towards neighbour j so that
 
     closing speed × (tick + age of j's data + vehicle response time) ≤ (d̂_ij − r) / 2,
@@ -70,6 +70,22 @@ def potential_gradient(
         if r_m**2 < d2 < big_r_m**2:
             grad += 4.0 * (big_r_m**2 - r_m**2) * (d2 - big_r_m**2) / (d2 - r_m**2) ** 3 * diff
     return grad
+
+
+def pair_distances(states: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Horizontal and 3-D distance (m) of every pair i < j of drones, in the order (0, 1), (0, 2), …, (1, 2), …
+
+    ``states`` holds one state vector per row, its first three entries the position (swarm ENU, m), as
+    ``CameraState.to_vector`` writes it. Used by the simulator and by the flight records' replay alike.
+    """
+    n = len(states)
+    idx = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    if not idx:
+        return np.zeros(0), np.zeros(0)
+    a = np.array([p[0] for p in idx])
+    b = np.array([p[1] for p in idx])
+    diff = states[a, 0:3] - states[b, 0:3]
+    return np.hypot(diff[:, 0], diff[:, 1]), np.linalg.norm(diff, axis=1)
 
 
 def closing_speed_limit_m_s(d_m: float, r_m: float, horizon_s: float) -> float:

@@ -1,10 +1,10 @@
-"""The paper's PTZ camera model (eqs. 1–21) with the corrections and conventions of ``paper/ERRATA.md``.
+"""The paper's PTZ camera model (eqs. 1–21) with the corrections and conventions of ``docs/errata.md``.
 
 Frames: the swarm frame is ENU (x east, y north, z up, metres); the ground is the plane z = 0. A ground
 vector ``v`` is seen by camera i as ``R_i (v − p_i)`` with ``R_i = R_tilt(ψt) R_pan(ψp) R_yaw(ψr) R_flip``
 and ``R_flip = diag(1, −1, −1)``. In the camera frame the optical axis is +z, L_w (sensor width) lies
 along camera x and L_l (sensor length) along camera y. A point is inside the field of view when
-``e_kᵀ R_i (v − p_i) ≤ 0`` for the four outward face normals e_k (ERRATA item 1 fixes e_4).
+``e_kᵀ R_i (v − p_i) ≤ 0`` for the four outward face normals e_k (docs/errata.md E1 fixes e_4).
 
 Everything here is pure numpy: no I/O.
 """
@@ -50,7 +50,7 @@ class CameraSpec:
         return float(self.pixels_length) * float(self.pixels_width)
 
     def information_gain(self, focal_mm: float) -> float:
-        """K with 1/g(q) = K / ‖q − p‖²: K = N_l N_w f² / (L_l L_w), in pixels per m² at 1 m (ERRATA, C_fov)."""
+        """K with 1/g(q) = K / ‖q − p‖²: K = N_l N_w f² / (L_l L_w), pixels per m² at 1 m (docs/errata.md C5: C_fov)."""
         return self.pixel_count * focal_mm**2 / (self.sensor_length_mm * self.sensor_width_mm)
 
 
@@ -132,7 +132,7 @@ def rotation_derivatives(yaw_rad: float, pan_rad: float, tilt_rad: float) -> tup
 
 
 def face_normals(spec: CameraSpec, focal_mm: float) -> FloatArray:
-    """The four outward unit normals e_1..e_4 in the camera frame (eqs. 1–4, ERRATA 1), shape (4, 3)."""
+    """The four outward unit normals e_1..e_4 in the camera frame (eqs. 1–4, docs/errata.md E1), shape (4, 3)."""
     f, ll, lw = focal_mm, spec.sensor_length_mm, spec.sensor_width_mm
     sl, sw = math.hypot(ll, 2 * f), math.hypot(lw, 2 * f)
     return np.array(
@@ -142,7 +142,7 @@ def face_normals(spec: CameraSpec, focal_mm: float) -> FloatArray:
 
 
 def face_normal_focal_derivatives(spec: CameraSpec, focal_mm: float) -> FloatArray:
-    """∂e_k/∂f, shape (4, 3), per mm (eqs. A13–A16 with ERRATA 2–3)."""
+    """∂e_k/∂f, shape (4, 3), per mm (eqs. A13–A16 with docs/errata.md E2–E3)."""
     f, ll, lw = focal_mm, spec.sensor_length_mm, spec.sensor_width_mm
     sl3, sw3 = (ll**2 + 4 * f**2) ** 1.5, (lw**2 + 4 * f**2) ** 1.5
     return np.array(

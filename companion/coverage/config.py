@@ -1,4 +1,5 @@
-"""The per-drone safety and control settings (DESIGN §4: what a companion's own configuration holds)."""
+"""The per-drone safety and control settings: what a companion's own configuration holds (docs/scenario.md,
+"Who holds what")."""
 
 from __future__ import annotations
 

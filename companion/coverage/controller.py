@@ -6,8 +6,8 @@
    (``CoverageProblem.drone_terms``), divided by Y: J/Y is an "effective uncovered area" in m² whatever
    Y is, so one ρ (1/s) suits the paper's Y = 1000 and a GSD-derived Y alike.
 2. Optional **footprint-outside-Q penalty** (beyond the paper): w · |B_i ∖ Q| in m², same units.
-3. **Collision potential** (eqs. 30–32, sign per ERRATA 5) on the position, from neighbours within R.
-4. **Scaling** (ERRATA, "Descent that works"): each variable's step is measured by how far it moves the
+3. **Collision potential** (eqs. 30–32, sign per docs/errata.md E5) on the position, from neighbours within R.
+4. **Scaling** (docs/errata.md, "Descent that works"): each variable's step is measured by how far it moves the
    footprint — h = 1 for positions, z/cos²θ for angles (z at nadir; θ the far corner's off-nadir angle),
    s_f = z·L̄/(2f²) m/mm for the focal length —
    and the descent is u_k = −ρ g_k / h_k². The footprint motion ‖(u_k h_k)‖ is capped at
@@ -167,7 +167,8 @@ def footprint_scales(state: CameraState, spec: CameraSpec) -> FloatArray:
     """h_k: metres of footprint motion per unit of each variable, shape (7,).
 
     Positions 1; angles z/cos²θ, θ the largest off-nadir angle of the four corner rays (capped at 80°), i.e.
-    how fast the far edge moves per radian — the ERRATA's z at nadir (×1.13 for the paper's camera), but
+    how fast the far edge moves per radian — the z at nadir of docs/errata.md, "Descent that works" (×1.13 for
+    the paper's camera), but
     much more when the camera is tilted, where a fixed z would let a degree of tilt throw the far edge tens
     of metres; focal length s_f = z·L̄/(2f²) m/mm.
     """

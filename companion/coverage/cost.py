@@ -1,4 +1,4 @@
-"""The coverage cost J (eq. 13) and its analytic gradient (Theorem 1, corrected per ERRATA 1–6).
+"""The coverage cost J (eq. 13) and its analytic gradient (Theorem 1, corrected per docs/errata.md E1–E6).
 
 Method. Footprints B_i are convex (four half-planes, eq. 19), so the region each drone sees splits into
 convex *cells* seen by one fixed camera set S. On a cell the integrand is smooth, and it is integrated
@@ -12,7 +12,7 @@ only. Each drone builds the cells of its own footprint from its own camera and t
 footprints overlap it (what it learns from its neighbours); a global cell seen by |S| cameras is in |S|
 drones' lists and is weighted 1/|S|. The gradient of drone i has an interior term (position and focal
 length, through K_i/‖q − p_i‖²) and a boundary term on every cell edge that lies on one of camera i's
-four face lines (ERRATA 6: only those segments, split where other cameras' edges cross, jump
+four face lines (docs/errata.md E6: only those segments, split where other cameras' edges cross, jump
 J_S − J_{S∖i}); edges on ∂Q or on density-piece edges do not move and contribute nothing.
 """
 
@@ -473,7 +473,7 @@ def _boundary_gradient(
     sx: list[float], sy: list[float]
 ) -> list[float]:
     """The boundary term of ∂J/∂χ from per-face sums over own's face edges of weight (s0), weight·x (sx)
-    and weight·y (sy), weight = jump × φ × quadrature weight / ‖n_k,xy‖ (ERRATA 6).
+    and weight·y (sy), weight = jump × φ × quadrature weight / ‖n_k,xy‖ (docs/errata.md E6).
 
     With u_k = s0_k p − (sx_k, sy_k, 0): position Σ_k s0_k n_k; angle ψ Σ_k e_kᵀ (∂R/∂ψ) u_k; focal length
     Σ_k (∂e_k/∂f)ᵀ R u_k — the same sums as ``face_normals(spec, f) @ rotation_derivatives(...)`` and

@@ -1,4 +1,4 @@
-"""Scenario files (DESIGN §4) and the engine's library API (DESIGN §5).
+"""Scenario files (docs/scenario.md) and the engine's library API (docs/api.md).
 
     from companion.coverage import Scenario
     sc = Scenario.load("paper-case-2")      # a path, or the name of a shipped scenario
@@ -63,7 +63,7 @@ class DroneSpec:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Cost, gradients, footprints and coverage of one configuration (DESIGN §5)."""
+    """Cost, gradients, footprints and coverage of one configuration (docs/api.md)."""
 
     cost: float
     gradients: dict[int, FloatArray]

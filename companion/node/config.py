@@ -2,7 +2,8 @@
 
 ``load_config(path)`` reads and checks every key before anything touches MAVLink or the mesh; an error is a
 ``ConfigError`` naming the file and the dotted key (``drone.toml: limits.altitude_m: ...``). Every key is
-documented in ``docs/config.md``. Nothing arriving over the mesh can change what this file says (DESIGN §4):
+documented in ``docs/config.md``. Nothing arriving over the mesh can change what this file says
+(docs/scenario.md, "Who holds what"):
 the operator's region is clipped to ``geofence.polygon``.
 """
 

@@ -1,7 +1,8 @@
 """One control tick, without I/O: read-back state + neighbours + the operator's map -> vehicle and gimbal targets.
 
 ``ControlCore`` holds the controller configuration built from the operator's density configuration (the
-region clipped to this drone's own geofence, DESIGN §4) and this drone's own safety set, and turns each
+region clipped to this drone's own geofence: docs/scenario.md, "Who holds what") and this drone's own
+safety set, and turns each
 tick's inputs into a ``TickOutput``: the velocity and yaw-rate command, the pan/tilt target and the focal
 target. The controller's state is always the read-back (telemetry, gimbal attitude, camera settings); the
 companion integrates pan, tilt and focal rates into *targets*, kept within a short lead of the read-back

@@ -1,4 +1,4 @@
-"""The operator's commands (DESIGN §6): ``density set|show``, ``view-angle set|clear``,
+"""The operator's commands (docs/cli.md, docs/operator.md): ``density set|show``, ``view-angle set|clear``,
 ``start|hold|land|rtl``, ``status``. Registered in ``companion.cli``; the guide is docs/operator.md.
 
 Every command reaches the swarm's mesh from ``--mesh/--swarm/--operator-key`` or an operator TOML

@@ -249,7 +249,7 @@ def _objective(top: Fields, source: str, settings: OperatorSettings, sc: Scenari
 
 
 def parse_objective(f: Fields) -> ObjectiveSpec:
-    """An ``[objective]`` table as in a scenario (DESIGN §4)."""
+    """An ``[objective]`` table as in a scenario (docs/scenario.md)."""
     if f.has("baseline") and f.has("gsd_cm"):
         raise f.fail("gsd_cm", "give either baseline or gsd_cm, not both")
     if not (f.has("baseline") or f.has("gsd_cm")):

@@ -1,4 +1,5 @@
-"""Per-drone companion configurations written from one scenario (``ptzcov sim`` splits it as DESIGN §4 says:
+"""Per-drone companion configurations written from one scenario (``ptzcov sim`` splits it as docs/scenario.md,
+"Who holds what", says:
 the operator publishes where to look, each companion's own file holds what keeps its drone safe)."""
 
 from __future__ import annotations

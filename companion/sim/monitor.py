@@ -29,7 +29,7 @@ from companion.coverage.scenario import Scenario
 from companion.sim.kinematic import SimResult, Violation
 from gimbal.mapping import paper_angles
 
-#: a setpoint gap over this is a safety violation (DESIGN §2)
+#: a setpoint gap over this is a safety violation (docs/architecture.md, "One control tick")
 GAP_VIOLATION_S = 0.5
 #: a measured speed or rate is a violation above limit × (1 + relative) + absolute (m/s or rad/s)
 RATE_TOLERANCE = (0.1, 0.5)

@@ -1,4 +1,4 @@
-"""The run summary of DESIGN §6 (the ``ptzcov sim --json`` contract) from a simulation result."""
+"""The run summary (the ``ptzcov sim --json`` contract, docs/sim.md "Summary JSON") from a simulation result."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ def _round(value: float, digits: int = 4) -> float | None:
 
 
 def summary(result: SimResult) -> dict[str, Any]:
-    """The §6 summary object. ``max_setpoint_gap_s`` is the control period in the kinematic simulation
+    """The summary object (docs/sim.md, "Summary JSON"). ``max_setpoint_gap_s`` is the control period in the
+    kinematic simulation
     (a setpoint every tick, by construction); ``min_separation_m`` values are null with a single drone."""
     rows = result.coverage_rows
     final = rows[-1] if rows else (0.0, 0.0, 0.0)

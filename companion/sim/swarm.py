@@ -3,7 +3,7 @@
 ``run_swarm(options, progress)`` starts, in order (each a subprocess by exec, waited for by its READY line):
 
 1. ``python -m sitl_mock`` with one vehicle per drone, spawned under the drone's initial (x, y), on the
-   DESIGN §7 ports (or the ones given), with a control port for ground truth;
+   ports of docs/cli.md "Ports" (or the ones given), with a control port for ground truth;
 2. ``python -m mesh.router --listen <mesh_listen>`` (its endpoint is printed);
 3. ``ptzcov companion --config <run>/config/drone-<id>.toml`` per drone (configurations written from the
    scenario: ``companion.sim.configs``);
@@ -53,7 +53,7 @@ SWARM = "sim"
 
 @dataclass
 class SwarmOptions:
-    """How to run the full simulation (ports as DESIGN §7 unless given)."""
+    """How to run the full simulation (ports as docs/cli.md "Ports" unless given)."""
 
     scenario: str
     run_dir: Path
@@ -366,7 +366,8 @@ def default_run_dir(scenario: str) -> Path:
 
 
 def summary(result: SwarmResult) -> dict[str, Any]:
-    """The DESIGN §6 summary of a full run (``mode`` = "full"). ``tick_rate_hz`` is each companion's achieved
+    """The summary of a full run (docs/sim.md, "Summary JSON"; ``mode`` = "full"). ``tick_rate_hz`` is each
+    companion's achieved
     control rate (simulated Hz, from its status); ``max_setpoint_gap_s`` the larger of the vehicle's own
     time-since-setpoint while in OFFBOARD/GUIDED (sampled) and the companion's measured stream gap."""
     from companion.sim.summary import summary as kinematic_summary

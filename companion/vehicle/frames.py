@@ -1,4 +1,5 @@
-"""The swarm frame (DESIGN §3): local ENU metres about a geodetic origin shared by the swarm.
+"""The swarm frame: local ENU metres about a geodetic origin shared by the swarm (docs/architecture.md,
+"Frames and units").
 
 Horizontal position comes from GLOBAL_POSITION_INT latitude/longitude converted about the origin with
 pymap3d (WGS-84); z is GLOBAL_POSITION_INT.relative_alt (height above home, ground assumed flat). AMSL

@@ -604,7 +604,8 @@ class VehicleLink:
         """Read UDP datagrams ourselves: kernel-stamped on arrival, and unwanted ones dropped by message id
         before pymavlink parses them (UDP: one frame per datagram).
 
-        A peek costs ~1 µs; decoding a frame ~20 µs (``../shared/notes/scale.md``). Only a datagram that is
+        A peek costs ~1 µs; decoding a frame ~20 µs (docs/architecture.md, "Costs the design rests on").
+        Only a datagram that is
         exactly one MAVLink 1/2 frame of a dropped id is discarded; anything else goes to the parser. The
         arrival stamp (``rx_stamps``) is kept for the datagram handed on; ``_handle`` gives it to a position.
         This replaces ``mavudp.recv`` and repeats its bookkeeping of the peers a ``udpin`` link answers.

@@ -8,7 +8,7 @@ the current command, so a caller that sends at ``rate_hz`` or faster never wakes
 that stops (a slow tick, a pause) leaves a ``rate_hz`` stream behind it. SET_POSITION_TARGET_LOCAL_NED goes
 out in MAV_FRAME_LOCAL_NED; a command older than its validity is sent as zero velocity and zero yaw rate.
 Other per-setpoint senders (the gimbal attitude) can ride along with ``add_extra``. ``max_gap_s`` is the
-largest gap seen between two sends (DESIGN §2: target ≤ 0.2 s).
+largest gap seen between two sends (docs/architecture.md "One control tick": target ≤ 0.2 s).
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ TYPE_MASK_VELOCITY_YAW_RATE = IGNORE_PX | IGNORE_PY | IGNORE_PZ | IGNORE_AX | IG
 #: velocity + yaw angle = 0x09C7 = 2503.
 TYPE_MASK_VELOCITY_YAW = IGNORE_PX | IGNORE_PY | IGNORE_PZ | IGNORE_AX | IGNORE_AY | IGNORE_AZ | IGNORE_YAW_RATE
 
-#: the slowest guaranteed stream: a 0.2 s gap at most (DESIGN §2; PX4 needs > 2 Hz, ArduPilot's GUID_TIMEOUT
-#: is 3 s)
+#: the slowest guaranteed stream: a 0.2 s gap at most (docs/architecture.md, "One control tick"; PX4 needs
+#: > 2 Hz, ArduPilot's GUID_TIMEOUT is 3 s)
 MIN_RATE_HZ = 5.0
 #: on a lossy link the thread fills in after 1/LOSSY_FILL_IN of a period (7 Hz -> 21 Hz): with 20 % of
 #: frames lost, a 0.5 s gap then takes ten losses in a row (1e-7), not four (2e-3)

@@ -1,6 +1,7 @@
 """Typed vehicle state and link health, and the tracker that builds them from MAVLink messages.
 
-``VehicleState`` is a frozen snapshot in the swarm frame (DESIGN §3): position ENU metres, velocity ENU
+``VehicleState`` is a frozen snapshot in the swarm frame (docs/architecture.md, "Frames and units"): position
+ENU metres, velocity ENU
 m/s, heading clockwise from north (rad, equal to the paper's yaw ψ^r), armed, mode name, landed state,
 battery, GPS. ``LinkHealth`` says how alive the link is. ``StateTracker.update(msg)`` is called by the link's
 reader for every message from the target autopilot; it is not thread-safe on its own (the link locks it).

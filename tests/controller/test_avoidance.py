@@ -1,4 +1,4 @@
-"""Collision avoidance: eqs. 30–32 (sign per ERRATA 5) and the discrete-time barrier with stale data."""
+"""Collision avoidance: eqs. 30–32 (sign per docs/errata.md E5) and the discrete-time barrier with stale data."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def test_gradient_matches_finite_differences_and_repels() -> None:
         fd[k] = (potential(float(np.linalg.norm(own + e - other)), R_SMALL, R_BIG)
                  - potential(float(np.linalg.norm(own - e - other)), R_SMALL, R_BIG)) / 2e-6
     np.testing.assert_allclose(grad, fd, rtol=1e-5)
-    # the control −ρ·grad points away from the neighbour (ERRATA 5: eq. 36 as printed attracts)
+    # the control −ρ·grad points away from the neighbour (docs/errata.md E5: eq. 36 as printed attracts)
     assert float(-grad @ (own - other)) > 0
 
 
@@ -90,7 +90,7 @@ def test_two_drones_with_stale_data_never_cross_r(
 
 
 def test_without_the_barrier_one_discrete_step_jumps_across_r() -> None:
-    """ERRATA 7: the potential alone is zero once d < r, so a step that jumps the band is not resisted."""
+    """docs/errata.md E7: the potential alone is zero once d < r, so a step that jumps the band is not resisted."""
     own, other = np.array([0.0, 0.0, 40.0]), np.array([30.3, 0.0, 40.0])
     step = np.array([1.0, 0.0, 0.0])  # 5 m/s for 0.2 s
     assert np.linalg.norm(own + step - other) < R_SMALL

@@ -1,4 +1,4 @@
-"""The camera model's conventions (ERRATA: R_flip, L_l along y, L_w along x, angle directions)."""
+"""The camera model's conventions (docs/errata.md C2-C4: R_flip, L_l along y, L_w along x, angle directions)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`ptzcov eval`: the DESIGN §5 JSON for every shipped scenario and a user file; errors exit non-zero."""
+"""`ptzcov eval`: the JSON of docs/api.md for every shipped scenario and a user file; errors exit non-zero."""
 
 from __future__ import annotations
 
