@@ -89,9 +89,10 @@ def scenario_for(run: Path, headers: dict[int, dict[str, Any]], last_map: dict[s
 
 def result_from_records(run: Path) -> Any:
     """A SimResult (the simulation's result type) rebuilt from the flight records of a run."""
+    from companion.coverage.avoidance import pair_distances
     from companion.coverage.cost import Camera
     from companion.coverage.coverage_rate import area_coverage
-    from companion.sim.kinematic import SimResult, _pair_distances
+    from companion.sim.kinematic import SimResult
 
     headers, ticks, last_map = _load(record_files(run))
     sc = scenario_for(run, headers, last_map)
@@ -120,7 +121,7 @@ def result_from_records(run: Path) -> Any:
         result.times_s.append(t - t_start)
         result.states.append(vec)
         result.area_coverage.append(area)
-        h, d3 = _pair_distances(vec)
+        h, d3 = pair_distances(vec)
         result.pair_horizontal_m.append(h)
         result.pair_3d_m.append(d3)
         if t >= next_weighted:

@@ -20,6 +20,7 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry import Polygon
 
+from companion.coverage.avoidance import pair_distances
 from companion.coverage.camera import CameraState
 from companion.coverage.controller import (
     Command,
@@ -140,17 +141,6 @@ def controller_configs(scenario: Scenario, keep_inside: bool | None = None) -> d
     return configs
 
 
-def _pair_distances(states: FloatArray) -> tuple[FloatArray, FloatArray]:
-    n = len(states)
-    idx = [(a, b) for a in range(n) for b in range(a + 1, n)]
-    if not idx:
-        return np.zeros(0), np.zeros(0)
-    a = np.array([p[0] for p in idx])
-    b = np.array([p[1] for p in idx])
-    diff = states[a, 0:3] - states[b, 0:3]
-    return np.hypot(diff[:, 0], diff[:, 1]), np.linalg.norm(diff, axis=1)
-
-
 def run_kinematic(
     scenario: Scenario,
     settings: SimSettings | None = None,
@@ -182,7 +172,7 @@ def run_kinematic(
         result.times_s.append(t)
         result.states.append(vectors.copy())
         result.area_coverage.append(area)
-        h, d3 = _pair_distances(vectors)
+        h, d3 = pair_distances(vectors)
         result.pair_horizontal_m.append(h)
         result.pair_3d_m.append(d3)
         _check_invariants(result, t, vectors, h, d3, configs)
