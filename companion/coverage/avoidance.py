@@ -76,22 +76,6 @@ def pair_distances(states: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Horizontal and 3-D distance (m) of every pair i < j of drones, in the order (0, 1), (0, 2), …, (1, 2), …
 
     ``states`` holds one state vector per row, its first three entries the position (swarm ENU, m), as
-    ``CameraState.to_vector`` writes it. Used by the simulator and by the flight records' replay alike.
-    """
-    n = len(states)
-    idx = [(a, b) for a in range(n) for b in range(a + 1, n)]
-    if not idx:
-        return np.zeros(0), np.zeros(0)
-    a = np.array([p[0] for p in idx])
-    b = np.array([p[1] for p in idx])
-    diff = states[a, 0:3] - states[b, 0:3]
-    return np.hypot(diff[:, 0], diff[:, 1]), np.linalg.norm(diff, axis=1)
-
-
-def pair_distances(states: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Horizontal and 3-D distance (m) of every pair i < j of drones, in the order (0, 1), (0, 2), …, (1, 2), …
-
-    ``states`` holds one state vector per row, its first three entries the position (swarm ENU, m), as
     ``CameraState.as_vector`` writes it. Used by the simulator and by the flight records' replay alike.
     """
     n = len(states)
