@@ -1,6 +1,6 @@
 """Camera client: CAMERA_INFORMATION -> the paper's camera model, zoom by focal length, read-back.
 
-Use (with an open ``companion.vehicle.VehicleLink``)::
+Use (with an open link: any ``gimbal.link.GimbalLink``, e.g. ``companion.vehicle.VehicleLink``)::
 
     cam = CameraClient(link, component=100, focal_range_mm=(1.0, 100.0))
     spec = cam.discover()          # CameraSpec from CAMERA_INFORMATION (camera component, else the autopilot)
@@ -24,7 +24,8 @@ import threading
 from typing import Any
 
 from companion.coverage.camera import CameraSpec
-from companion.vehicle.errors import CameraError, CommandError
+from gimbal.errors import CameraError, LinkCommandError
+from gimbal.link import GimbalLink
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +53,7 @@ class CameraClient:
 
     def __init__(
         self,
-        link: Any,
+        link: GimbalLink,
         component: int = 100,
         camera_device_id: int = 0,
         focal_range_mm: tuple[float, float] | None = None,
@@ -90,7 +91,7 @@ class CameraClient:
         for comp in dict.fromkeys((self.component, 1)):
             try:
                 info = self.link.request_message("CAMERA_INFORMATION", comp, timeout_s)
-            except CommandError as exc:
+            except LinkCommandError as exc:
                 errors.append(f"component {comp}: {exc}")
                 continue
             self.component = comp
@@ -139,7 +140,7 @@ class CameraClient:
                 )
                 self._sent(focal_mm)
                 return True
-            except CommandError as exc:
+            except LinkCommandError as exc:
                 if exc.result not in (MAV_RESULT_UNSUPPORTED, MAV_RESULT_DENIED) or self.focal_range_mm is None:
                     raise CameraError(f"focal-length zoom to {focal_mm:g} mm refused: {exc}") from exc
                 log.warning(
@@ -150,7 +151,7 @@ class CameraClient:
             self.link.command(
                 MAV_CMD_SET_CAMERA_ZOOM, (ZOOM_TYPE_RANGE, self._pct(focal_mm), self.camera_device_id), self.component
             )
-        except CommandError as exc:
+        except LinkCommandError as exc:
             raise CameraError(f"range zoom to {focal_mm:g} mm refused: {exc}") from exc
         self._sent(focal_mm)
         return True

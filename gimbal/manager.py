@@ -1,6 +1,6 @@
 """Gimbal manager v2 client: discover, take primary control, stream attitude, watch arbitration, read back.
 
-Use (with an open ``companion.vehicle.VehicleLink``)::
+Use (with an open link: any ``gimbal.link.GimbalLink``, e.g. ``companion.vehicle.VehicleLink``)::
 
     g = GimbalManagerClient(link)        # manager at the autopilot (component 1)
     limits = g.discover()                # GIMBAL_MANAGER_INFORMATION -> GimbalLimits (axes, joint limits)
@@ -30,7 +30,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from companion.vehicle.errors import CommandError, GimbalError, VehicleLinkError
+from gimbal.errors import GimbalError, LinkCommandError, LinkError
+from gimbal.link import GimbalLink
 from gimbal.mapping import GimbalLimits, Quat, gimbal_quaternion, paper_angles
 
 log = logging.getLogger(__name__)
@@ -92,7 +93,7 @@ class GimbalManagerClient:
     """One gimbal behind a MAVLink gimbal manager. See the module docstring."""
 
     def __init__(
-        self, link: Any, component: int = 1, gimbal_device_id: int = 0, rate_hz: float | None = 10.0
+        self, link: GimbalLink, component: int = 1, gimbal_device_id: int = 0, rate_hz: float | None = 10.0
     ) -> None:
         self.link = link
         self.component = component
@@ -117,7 +118,7 @@ class GimbalManagerClient:
         """Request GIMBAL_MANAGER_INFORMATION; raises GimbalError when there is no manager."""
         try:
             info = self.link.request_message("GIMBAL_MANAGER_INFORMATION", self.component, timeout_s)
-        except CommandError as exc:
+        except LinkCommandError as exc:
             raise GimbalError(f"no gimbal manager at component {self.component}: {exc}") from exc
         self.limits = limits_from_information(info)
         if self.gimbal_device_id == 0:
@@ -151,7 +152,7 @@ class GimbalManagerClient:
                 (sysid, compid, -1, -1, 0, 0, self.gimbal_device_id),
                 self.component,
             )
-        except CommandError as exc:
+        except LinkCommandError as exc:
             raise GimbalError(f"gimbal manager refused control: {exc}") from exc
         deadline = time.monotonic() + timeout_s
         while self._primary != (sysid, compid):
@@ -168,7 +169,7 @@ class GimbalManagerClient:
         self._in_control = False
         self._stop_thread()
         if was:
-            with contextlib.suppress(CommandError):
+            with contextlib.suppress(LinkCommandError):
                 self.link.command(
                     MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
                     (-3, -3, -1, -1, 0, 0, self.gimbal_device_id),
@@ -257,7 +258,7 @@ class GimbalManagerClient:
         while not self._stop.wait(self.period_s):
             try:
                 self.send_once()
-            except (OSError, GimbalError, VehicleLinkError) as exc:  # link closing: just stop quietly
+            except (OSError, GimbalError, LinkError) as exc:  # link closing: just stop quietly
                 log.debug("gimbal setpoint send failed: %s", exc)
 
     def _on_message(self, msg: Any) -> None:

@@ -4,11 +4,19 @@
 ``CommandError`` is an acknowledged command that failed; it carries the command id and the MAV_RESULT
 (``None`` when no COMMAND_ACK came back at all). ``ControlError`` is about taking/keeping control of the
 vehicle (mode switch refused, pilot took over). ``FailsafeConfigError`` is a start-up check that refused the
-vehicle's failsafe configuration. ``GimbalError`` and ``CameraError`` live here too so that ``gimbal/`` and
-the vehicle link share one hierarchy.
+vehicle's failsafe configuration.
+
+``gimbal/`` is a library that does not import this package (docs/architecture.md, layer rules): it owns
+``GimbalError`` and ``CameraError`` (re-exported here), and names what its link raises, ``gimbal.errors.LinkError``
+and ``LinkCommandError``. ``VehicleLinkError`` and ``CommandError`` subclass those two, so that the gimbal and
+camera clients catch this link's errors without knowing it.
 """
 
 from __future__ import annotations
+
+from gimbal.errors import CameraError as CameraError
+from gimbal.errors import GimbalError as GimbalError
+from gimbal.errors import LinkCommandError, LinkError
 
 #: MAV_RESULT names, for messages.
 MAV_RESULT_NAMES: dict[int, str] = {
@@ -25,11 +33,11 @@ MAV_RESULT_NAMES: dict[int, str] = {
 }
 
 
-class VehicleLinkError(RuntimeError):
+class VehicleLinkError(LinkError):
     """The vehicle link cannot do what was asked (connection, heartbeat, autopilot, link loss)."""
 
 
-class CommandError(VehicleLinkError):
+class CommandError(VehicleLinkError, LinkCommandError):
     """A MAVLink command was refused or never acknowledged.
 
     ``result`` is the MAV_RESULT of the COMMAND_ACK, or ``None`` on timeout (no ACK after every retry).
@@ -38,11 +46,9 @@ class CommandError(VehicleLinkError):
     """
 
     def __init__(self, command: int, result: int | None, message: str = "", resent: bool = False) -> None:
-        self.command = command
-        self.result = result
         self.resent = resent
         what = "timed out (no COMMAND_ACK)" if result is None else MAV_RESULT_NAMES.get(result, str(result))
-        super().__init__(f"command {command}: {what}" + (f": {message}" if message else ""))
+        super().__init__(command, result, f"command {command}: {what}" + (f": {message}" if message else ""))
 
     @property
     def timed_out(self) -> bool:
@@ -56,11 +62,3 @@ class ControlError(VehicleLinkError):
 
 class FailsafeConfigError(VehicleLinkError):
     """The vehicle's failsafe parameters would leave it flying on with no one in control."""
-
-
-class GimbalError(VehicleLinkError):
-    """The gimbal manager is missing, refused control, or another component took control of it."""
-
-
-class CameraError(VehicleLinkError):
-    """The camera is missing, gave no usable CAMERA_INFORMATION, or refused a zoom command."""
