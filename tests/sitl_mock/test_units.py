@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from companion.sim.procs import free_udp_block
 from sitl_mock import SimConfig, Simulator, VehicleConfig
 from sitl_mock.camera_model import CameraModel
 from sitl_mock.config import CameraConfig, GimbalConfig
@@ -26,8 +27,6 @@ from sitl_mock.geometry import (
 )
 from sitl_mock.gimbal_model import GimbalModel
 from sitl_mock.params import ParamStore
-
-from .conftest import free_udp_ports
 
 angles = st.floats(-3.0, 3.0)
 
@@ -119,7 +118,7 @@ def test_in_process_simulator_with_pymavlink() -> None:
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    port, local, ctl = free_udp_ports(3)
+    port, local, ctl = free_udp_block(1), free_udp_block(1), free_udp_block(1)
     sim = Simulator([VehicleConfig(instance=0, autopilot="ardupilot", target_port=port, local_port=local)],
                     SimConfig(control_port=ctl))
     with sim:

@@ -9,10 +9,10 @@ from collections.abc import Callable
 import pytest
 
 from sitl_mock.control import ControlClient
+from tests.harness import VehicleModel, wait_until
+from tests.sitl_mock.integration.mav import PX4_HOLD, PX4_LAND, PX4_OFFBOARD, PX4_POSCTL, MavClient
 
-from .conftest import PX4_HOLD, PX4_LAND, PX4_OFFBOARD, PX4_POSCTL, MavClient, SitlProcess, wait_for
-
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+pytestmark = pytest.mark.timeout(90)
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 
@@ -22,9 +22,9 @@ def _arm(c: MavClient) -> None:
     assert ack is not None and ack.result == ACCEPTED
 
 
-def test_px4_offboard_refused_without_stream_then_accepted(sitl_factory: Callable[..., SitlProcess],
+def test_px4_offboard_refused_without_stream_then_accepted(vehicle_models: Callable[..., VehicleModel],
                                                           mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4")
+    sp = vehicle_models(autopilot="px4")
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     _arm(c)
@@ -47,17 +47,17 @@ def test_px4_offboard_refused_without_stream_then_accepted(sitl_factory: Callabl
 
 
 @pytest.mark.parametrize("action,expected", [(0, PX4_POSCTL), (4, PX4_LAND), (5, PX4_HOLD)])
-def test_px4_offboard_loss_fallback_timing(sitl_factory: Callable[..., SitlProcess],
+def test_px4_offboard_loss_fallback_timing(vehicle_models: Callable[..., VehicleModel],
                                            mav_factory: Callable[..., MavClient], action: int,
                                            expected: int) -> None:
-    sp = sitl_factory(autopilot="px4", extra=["--param", f"COM_OBL_RC_ACT={action}", "--param",
+    sp = vehicle_models(autopilot="px4", extra=["--param", f"COM_OBL_RC_ACT={action}", "--param",
                                               "MIS_TAKEOFF_ALT=3"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     _arm(c)
     assert c.command(22, *([math.nan] * 7)).result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["z"] > 2.5, 10.0)
+        wait_until(lambda: cc.truth(0)["z"] > 2.5, 10.0)
         for _ in range(5):
             c.send_velocity(0, 0, 0)
             time.sleep(0.1)
@@ -66,7 +66,7 @@ def test_px4_offboard_loss_fallback_timing(sitl_factory: Callable[..., SitlProce
             c.send_velocity(0, 0, 0)
             time.sleep(0.1)
         c.send_velocity(0, 0, 0)
-        assert wait_for(lambda: cc.truth(0)["custom_mode"] != PX4_OFFBOARD, 5.0, 0.02)
+        wait_until(lambda: cc.truth(0)["custom_mode"] != PX4_OFFBOARD, 5.0, 0.02)
         tr = cc.truth(0)
         assert tr["custom_mode"] == expected
     # in sim time, so a loaded machine cannot blur it: COM_OF_LOSS_T = 1.0 s (+ one tick)
@@ -75,10 +75,10 @@ def test_px4_offboard_loss_fallback_timing(sitl_factory: Callable[..., SitlProce
     assert c.recv("HEARTBEAT", 3, lambda m: m.get_srcComponent() == 1 and m.custom_mode == expected)
 
 
-def test_px4_com_of_loss_t_param_and_speed_scaling(sitl_factory: Callable[..., SitlProcess],
+def test_px4_com_of_loss_t_param_and_speed_scaling(vehicle_models: Callable[..., VehicleModel],
                                                    mav_factory: Callable[..., MavClient]) -> None:
     """PARAM_SET changes COM_OF_LOSS_T; --speed 4 makes the 2 s timeout take 0.5 s of wall time."""
-    sp = sitl_factory(autopilot="px4", extra=["--speed", "4"])
+    sp = vehicle_models(autopilot="px4", extra=["--speed", "4"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     c.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 2.0, 9)
@@ -90,7 +90,7 @@ def test_px4_com_of_loss_t_param_and_speed_scaling(sitl_factory: Callable[..., S
         assert c.command(176, 1 | 128, 6, 0).result == ACCEPTED
     t_last = time.monotonic()
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["custom_mode"] != PX4_OFFBOARD, 5.0, 0.01)
+        wait_until(lambda: cc.truth(0)["custom_mode"] != PX4_OFFBOARD, 5.0, 0.01)
         wall = time.monotonic() - t_last
         tr = cc.truth(0)
     elapsed = tr["mode_since"] - tr["last_setpoint_t"]
@@ -98,9 +98,9 @@ def test_px4_com_of_loss_t_param_and_speed_scaling(sitl_factory: Callable[..., S
     assert wall < 2.0 * 0.75, wall  # ... which passes 4x faster than wall time (loose: shared machine)
 
 
-def test_ardupilot_guided_timeout_stops_and_stays_guided(sitl_factory: Callable[..., SitlProcess],
+def test_ardupilot_guided_timeout_stops_and_stays_guided(vehicle_models: Callable[..., VehicleModel],
                                                          mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="ardupilot", extra=["--speed", "2"])
+    sp = vehicle_models(autopilot="ardupilot", extra=["--speed", "2"])
     c = mav_factory(sp.ports[0])
     hb = c.wait_heartbeat()
     assert hb.autopilot == 3
@@ -108,41 +108,41 @@ def test_ardupilot_guided_timeout_stops_and_stays_guided(sitl_factory: Callable[
     _arm(c)
     assert c.command(22, 0, 0, 0, 0, 0, 0, 4.0).result == ACCEPTED  # param7 = relative altitude
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["z"] > 3.7, 10.0)
+        wait_until(lambda: cc.truth(0)["z"] > 3.7, 10.0)
         assert cc.truth(0)["z"] < 4.3
         c.send_velocity(3.0, 0, 0)  # one velocity target, then silence
-        assert wait_for(lambda: cc.truth(0)["vy"] > 2.0, 3.0, 0.02)
+        wait_until(lambda: cc.truth(0)["vy"] > 2.0, 3.0, 0.02)
         # GUID_TIMEOUT = 3 s sim after that target, the vehicle brakes
-        assert wait_for(lambda: cc.truth(0)["guided_timeout_stop_t"] is not None, 5.0, 0.02)
-        assert wait_for(lambda: cc.truth(0)["vy"] < 0.2, 4.0, 0.02)
+        wait_until(lambda: cc.truth(0)["guided_timeout_stop_t"] is not None, 5.0, 0.02)
+        wait_until(lambda: cc.truth(0)["vy"] < 0.2, 4.0, 0.02)
         tr = cc.truth(0)
         assert tr["mode"] == "GUIDED"
     stop_after = tr["guided_timeout_stop_t"] - tr["last_setpoint_t"]
     assert 3.0 <= stop_after <= 3.3, stop_after
 
 
-def test_ardupilot_frames_and_type_masks(sitl_factory: Callable[..., SitlProcess],
+def test_ardupilot_frames_and_type_masks(vehicle_models: Callable[..., VehicleModel],
                                          mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="ardupilot", extra=["--speed", "3"])
+    sp = vehicle_models(autopilot="ardupilot", extra=["--speed", "3"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     assert c.command(176, 1, 4).result == ACCEPTED
     _arm(c)
     assert c.command(22, 0, 0, 0, 0, 0, 0, 5.0).result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["z"] > 4.8, 10.0)
+        wait_until(lambda: cc.truth(0)["z"] > 4.8, 10.0)
         # yaw to 90 deg (east) with a position-hold target in frame 1
         n, e, d = cc.truth(0)["local_ned"]
         c.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0x09F8, n, e, d, 0, 0, 0, 0, 0, 0, math.pi / 2, 0)
-        assert wait_for(lambda: abs(cc.truth(0)["heading_deg"] - 90.0) < 0.3, 15.0)
+        wait_until(lambda: abs(cc.truth(0)["heading_deg"] - 90.0) < 0.3, 15.0)
         # frame 9 (BODY_OFFSET_NED): 10 m forward = 10 m east now
         c.mav.set_position_target_local_ned_send(0, 1, 1, 9, 0x0DF8, 10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
-        assert wait_for(lambda: abs(cc.truth(0)["local_ned"][1] - (e + 10)) < 0.05, 20.0)
+        wait_until(lambda: abs(cc.truth(0)["local_ned"][1] - (e + 10)) < 0.05, 20.0)
         assert abs(cc.truth(0)["local_ned"][0] - n) < 0.3
         # frame 7 (LOCAL_OFFSET_NED): 5 m north of here, not rotated
         n2, _, _ = cc.truth(0)["local_ned"]
         c.mav.set_position_target_local_ned_send(0, 1, 1, 7, 0x0DF8, 5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
-        assert wait_for(lambda: abs(cc.truth(0)["local_ned"][0] - (n2 + 5)) < 0.05, 20.0)
+        wait_until(lambda: abs(cc.truth(0)["local_ned"][0] - (n2 + 5)) < 0.05, 20.0)
         assert abs(cc.truth(0)["local_ned"][1] - (e + 10)) < 0.3
         # (both yaw and yaw rate were ignored: ArduPilot turned the nose along the travel, now north)
         h = math.radians(cc.truth(0)["heading_deg"])
@@ -153,23 +153,23 @@ def test_ardupilot_frames_and_type_masks(sitl_factory: Callable[..., SitlProcess
             t = cc.truth(0)
             return bool(t["vy"] * math.cos(h) + t["vx"] * math.sin(h) > 1.9)
 
-        assert wait_for(forward, 5.0, 0.02)
+        wait_until(forward, 5.0, 0.02)
         tr = cc.truth(0)
         assert abs(-tr["vy"] * math.sin(h) + tr["vx"] * math.cos(h)) < 0.3  # no sideways component
         # an unsupported frame stops the vehicle ("input is not valid so stop")
         c.send_velocity(2.0, 0, 0, frame=6)
-        assert wait_for(lambda: math.hypot(cc.truth(0)["vx"], cc.truth(0)["vy"]) < 0.3, 5.0, 0.02)
+        wait_until(lambda: math.hypot(cc.truth(0)["vx"], cc.truth(0)["vy"]) < 0.3, 5.0, 0.02)
 
 
-def test_px4_body_frame_velocity_and_position_target(sitl_factory: Callable[..., SitlProcess],
+def test_px4_body_frame_velocity_and_position_target(vehicle_models: Callable[..., VehicleModel],
                                                      mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4", extra=["--speed", "3", "--param", "MIS_TAKEOFF_ALT=5"])
+    sp = vehicle_models(autopilot="px4", extra=["--speed", "3", "--param", "MIS_TAKEOFF_ALT=5"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     _arm(c)
     assert c.command(22, *([math.nan] * 7)).result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["custom_mode"] == PX4_HOLD, 15.0)
+        wait_until(lambda: cc.truth(0)["custom_mode"] == PX4_HOLD, 15.0)
         assert cc.truth(0)["z"] == pytest.approx(5.0, abs=0.2)  # MIS_TAKEOFF_ALT
         # velocity + yaw angle: turn to east while hovering
         with c.stream(0, 0, 0, 0, 0, 0, 0, 0, 0, math.pi / 2, 0, type_mask=0x09C7):
@@ -201,19 +201,19 @@ def test_px4_body_frame_velocity_and_position_target(sitl_factory: Callable[...,
         assert math.dist(cc.truth(0)["local_ned"], (10, 0, -8)) < 0.3
 
 
-def test_takeoff_altitude_per_stack(sitl_factory: Callable[..., SitlProcess],
+def test_takeoff_altitude_per_stack(vehicle_models: Callable[..., VehicleModel],
                                     mav_factory: Callable[..., MavClient]) -> None:
     """PX4: finite param7 is AMSL; ArduPilot: relative; ArduPilot refuses outside GUIDED."""
-    sp = sitl_factory(autopilot="px4", extra=["--speed", "4", "--home", "47.0,8.0,500.0"])
+    sp = vehicle_models(autopilot="px4", extra=["--speed", "4", "--home", "47.0,8.0,500.0"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     assert c.command(22, *([math.nan] * 7)).result == TEMP_REJECTED  # not armed
     _arm(c)
     assert c.command(22, math.nan, 0, 0, math.nan, math.nan, math.nan, 507.0).result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["custom_mode"] == PX4_HOLD, 15.0)
+        wait_until(lambda: cc.truth(0)["custom_mode"] == PX4_HOLD, 15.0)
         assert cc.truth(0)["z"] == pytest.approx(7.0, abs=0.2)
-    sp2 = sitl_factory(autopilot="ardupilot", extra=["--speed", "4"])
+    sp2 = vehicle_models(autopilot="ardupilot", extra=["--speed", "4"])
     c2 = mav_factory(sp2.ports[0])
     c2.wait_heartbeat()
     _arm(c2)
@@ -221,5 +221,5 @@ def test_takeoff_altitude_per_stack(sitl_factory: Callable[..., SitlProcess],
     assert c2.command(176, 1 | 128, 4).result == ACCEPTED
     assert c2.command(22, 0, 0, 0, 0, 0, 0, 7.0).result == ACCEPTED
     with ControlClient(sp2.control_port) as cc:
-        assert wait_for(lambda: abs(cc.truth(0)["z"] - 7.0) < 0.15, 15.0)
+        wait_until(lambda: abs(cc.truth(0)["z"] - 7.0) < 0.15, 15.0)
         assert cc.truth(0)["mode"] == "GUIDED"

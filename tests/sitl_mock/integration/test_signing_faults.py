@@ -11,23 +11,23 @@ from pathlib import Path
 import pytest
 
 from sitl_mock.control import ControlClient, ControlError
+from tests.harness import VehicleModel, wait_until
+from tests.sitl_mock.integration.mav import PX4_OFFBOARD, PX4_POSCTL, MavClient
 
-from .conftest import PX4_OFFBOARD, PX4_POSCTL, MavClient, SitlProcess, wait_for
-
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+pytestmark = pytest.mark.timeout(90)
 ACCEPTED, TEMP_REJECTED = 0, 1
 KEY = bytes(range(32))
 
 
-def _local_port(sp: SitlProcess) -> int:
+def _local_port(sp: VehicleModel) -> int:
     return int(sp.args[sp.args.index("--local-port-base") + 1])
 
 
-def test_signing(sitl_factory: Callable[..., SitlProcess], mav_factory: Callable[..., MavClient],
+def test_signing(vehicle_models: Callable[..., VehicleModel], mav_factory: Callable[..., MavClient],
                  tmp_path: Path) -> None:
     keyfile = tmp_path / "key.hex"
     keyfile.write_text(KEY.hex() + "\n")
-    sp = sitl_factory(autopilot="px4", extra=["--signing-key", str(keyfile)])
+    sp = vehicle_models(autopilot="px4", extra=["--signing-key", str(keyfile)])
     good = mav_factory(sp.ports[0], key=KEY)
     hb = good.wait_heartbeat()
     assert hb.get_signed()  # the vehicle signs what it sends
@@ -49,7 +49,7 @@ def test_signing(sitl_factory: Callable[..., SitlProcess], mav_factory: Callable
             bad.signing.sign_outgoing = True
             bad.signing.timestamp = int((time.time() - 1420070400) * 100_000)
             attacker.sendto(disarm.pack(bad), ("127.0.0.1", _local_port(sp)))
-            assert wait_for(lambda: cc.truth(0)["links"][0]["rx_badsig_rejected"] >= 1, 2.0)
+            wait_until(lambda: cc.truth(0)["links"][0]["rx_badsig_rejected"] >= 1, 2.0)
             after = cc.truth(0)["links"][0]
             assert after["rx_unsigned_rejected"] == before["rx_unsigned_rejected"] + 1
             assert after["remote"] == before["remote"]  # replies still go to the signed client
@@ -66,9 +66,9 @@ def test_signing(sitl_factory: Callable[..., SitlProcess], mav_factory: Callable
         assert cc.truth(0)["links"][0]["rx_unsigned_rejected"] >= 2
 
 
-def test_loss_blackout_latency(sitl_factory: Callable[..., SitlProcess],
+def test_loss_blackout_latency(vehicle_models: Callable[..., VehicleModel],
                                mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4")
+    sp = vehicle_models(autopilot="px4")
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     with ControlClient(sp.control_port) as cc:
@@ -101,8 +101,8 @@ def test_loss_blackout_latency(sitl_factory: Callable[..., SitlProcess],
             cc.set_fault(5, loss_pct=1)
 
 
-def test_gps_loss(sitl_factory: Callable[..., SitlProcess], mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4", extra=["--speed", "3"])
+def test_gps_loss(vehicle_models: Callable[..., VehicleModel], mav_factory: Callable[..., MavClient]) -> None:
+    sp = vehicle_models(autopilot="px4", extra=["--speed", "3"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     with ControlClient(sp.control_port) as cc:
@@ -116,15 +116,15 @@ def test_gps_loss(sitl_factory: Callable[..., SitlProcess], mav_factory: Callabl
         cc.set_fault(0, gps_loss=False)
         assert c.command(400, 1).result == ACCEPTED
         assert c.command(22, *([math.nan] * 7)).result == ACCEPTED
-        assert wait_for(lambda: cc.truth(0)["z"] > 2.0, 10.0)
+        wait_until(lambda: cc.truth(0)["z"] > 2.0, 10.0)
         cc.set_fault(0, gps_loss=True)
-        assert wait_for(lambda: cc.truth(0)["mode"] == "AUTO.LAND", 5.0)  # position lost: land
+        wait_until(lambda: cc.truth(0)["mode"] == "AUTO.LAND", 5.0)  # position lost: land
         assert cc.truth(0)["failsafe"] == "GPS lost"
 
 
-def test_gimbal_stuck_and_dropped_ack_and_pilot(sitl_factory: Callable[..., SitlProcess],
+def test_gimbal_stuck_and_dropped_ack_and_pilot(vehicle_models: Callable[..., VehicleModel],
                                                 mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4")
+    sp = vehicle_models(autopilot="px4")
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     with ControlClient(sp.control_port) as cc:
@@ -134,7 +134,7 @@ def test_gimbal_stuck_and_dropped_ack_and_pilot(sitl_factory: Callable[..., Sitl
         time.sleep(0.6)
         assert cc.truth(0)["gimbal_joints_deg"]["pitch"] == pytest.approx(-90.0)
         cc.set_fault(0, gimbal_stuck=False)
-        assert wait_for(lambda: abs(cc.truth(0)["gimbal_joints_deg"]["pitch"] + 30) < 0.1, 3.0)
+        wait_until(lambda: abs(cc.truth(0)["gimbal_joints_deg"]["pitch"] + 30) < 0.1, 3.0)
         # the ACK of the next ARM command is dropped, the command still takes effect
         cc.set_fault(0, drop_ack_for=400, drop_ack_count=1)
         assert c.command(400, 1, timeout_s=1.0) is None
@@ -155,10 +155,10 @@ def test_gimbal_stuck_and_dropped_ack_and_pilot(sitl_factory: Callable[..., Sitl
 
 
 @pytest.mark.timeout(60)
-def test_truths_of_every_vehicle_at_one_instant(sitl_factory: Callable[..., SitlProcess]) -> None:
+def test_truths_of_every_vehicle_at_one_instant(vehicle_models: Callable[..., VehicleModel]) -> None:
     """What the sim's monitor samples: one request, one simulated instant, only the fields asked for; a
     reply too big for a datagram is a named error, not a silence."""
-    sp = sitl_factory(autopilot="px4", instances=48)
+    sp = vehicle_models(autopilot="px4", instances=48)
     with ControlClient(sp.control_port) as cc:
         rows = cc.truths(["t", "x", "y", "instance", "no_such_field"])
         assert [r["instance"] for r in rows] == list(range(48))

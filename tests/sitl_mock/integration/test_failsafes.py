@@ -13,11 +13,12 @@ from pathlib import Path
 
 import pytest
 
+from companion.sim.procs import free_udp_block
 from sitl_mock.control import ControlClient
+from tests.harness import VehicleModel, start_vehicle_model, wait_until
+from tests.sitl_mock.integration.mav import MavClient
 
-from .conftest import MavClient, SitlProcess, free_udp_ports, wait_for
-
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+pytestmark = pytest.mark.timeout(90)
 ACCEPTED = 0
 
 
@@ -29,14 +30,14 @@ def _airborne(c: MavClient, cc: ControlClient, autopilot: str, alt: float) -> No
         assert c.command(22, math.nan, 0, 0, math.nan, math.nan, math.nan, 488.0 + alt).result == ACCEPTED
     else:
         assert c.command(22, 0, 0, 0, 0, 0, 0, alt).result == ACCEPTED
-    assert wait_for(lambda: cc.truth(0)["z"] > alt - 0.3, 15.0)
+    wait_until(lambda: cc.truth(0)["z"] > alt - 0.3, 15.0)
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_rtl_returns_home_and_lands_then_disarms(sitl_factory: Callable[..., SitlProcess],
+def test_rtl_returns_home_and_lands_then_disarms(vehicle_models: Callable[..., VehicleModel],
                                                  mav_factory: Callable[..., MavClient], autopilot: str) -> None:
     alt_param = "RTL_RETURN_ALT=8" if autopilot == "px4" else "RTL_ALT=800"
-    sp = sitl_factory(autopilot=autopilot, extra=["--speed", "8", "--param", alt_param])
+    sp = vehicle_models(autopilot=autopilot, extra=["--speed", "8", "--param", alt_param])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     with ControlClient(sp.control_port) as cc:
@@ -47,47 +48,47 @@ def test_rtl_returns_home_and_lands_then_disarms(sitl_factory: Callable[..., Sit
             streamer = c.stream(20, 10, -5, 0, 0, 0, 0, 0, 0, 0, 0, type_mask=0x0DF8)
             time.sleep(0.1)
             assert c.command(176, 129, 6, 0).result == ACCEPTED
-        assert wait_for(lambda: math.dist(cc.truth(0)["local_ned"], (20, 10, -5)) < 0.5, 10.0)
+        wait_until(lambda: math.dist(cc.truth(0)["local_ned"], (20, 10, -5)) < 0.5, 10.0)
         assert c.command(20).result == ACCEPTED
         if autopilot == "px4":
             streamer.stop()
-        assert wait_for(lambda: cc.truth(0)["z"] > 7.5, 10.0)  # climbs to the RTL altitude first
-        assert wait_for(lambda: cc.truth(0)["landed"], 20.0)
+        wait_until(lambda: cc.truth(0)["z"] > 7.5, 10.0)  # climbs to the RTL altitude first
+        wait_until(lambda: cc.truth(0)["landed"], 20.0)
         ned = cc.truth(0)["local_ned"]
         assert math.hypot(ned[0], ned[1]) < 1.0  # at home
-        assert wait_for(lambda: not cc.truth(0)["armed"], 10.0)
+        wait_until(lambda: not cc.truth(0)["armed"], 10.0)
 
 
-def test_px4_land_and_preflight_auto_disarm(sitl_factory: Callable[..., SitlProcess],
+def test_px4_land_and_preflight_auto_disarm(vehicle_models: Callable[..., VehicleModel],
                                             mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4", extra=["--speed", "8"])
+    sp = vehicle_models(autopilot="px4", extra=["--speed", "8"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     with ControlClient(sp.control_port) as cc:
         assert c.command(400, 1).result == ACCEPTED
         t0 = time.monotonic()
-        assert wait_for(lambda: not cc.truth(0)["armed"], 5.0)  # COM_DISARM_PRFLT = 10 s sim
+        wait_until(lambda: not cc.truth(0)["armed"], 5.0)  # COM_DISARM_PRFLT = 10 s sim
         assert 1.0 < (time.monotonic() - t0) * 8 < 14.0
         _airborne(c, cc, "px4", 4.0)
         assert c.command(21).result == ACCEPTED
         assert cc.truth(0)["mode"] == "AUTO.LAND"
         assert c.recv("EXTENDED_SYS_STATE", 3, lambda m: m.landed_state == 4) is not None  # LANDING
-        assert wait_for(lambda: cc.truth(0)["landed"], 15.0)
-        assert wait_for(lambda: not cc.truth(0)["armed"], 3.0)
+        wait_until(lambda: cc.truth(0)["landed"], 15.0)
+        wait_until(lambda: not cc.truth(0)["armed"], 3.0)
 
 
-def test_ardupilot_gcs_failsafe_and_px4_geofence(sitl_factory: Callable[..., SitlProcess],
+def test_ardupilot_gcs_failsafe_and_px4_geofence(vehicle_models: Callable[..., VehicleModel],
                                                 mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="ardupilot", extra=["--speed", "5", "--param", "FS_GCS_ENABLE=5"])
+    sp = vehicle_models(autopilot="ardupilot", extra=["--speed", "5", "--param", "FS_GCS_ENABLE=5"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     with ControlClient(sp.control_port) as cc:
         c.mav.heartbeat_send(6, 8, 0, 0, 0)  # a ground station is there ...
         _airborne(c, cc, "ardupilot", 5.0)
         # ... and then silent: FS_GCS_TIMEOUT = 5 s sim -> LAND
-        assert wait_for(lambda: cc.truth(0)["mode"] == "LAND", 4.0)
+        wait_until(lambda: cc.truth(0)["mode"] == "LAND", 4.0)
         assert cc.truth(0)["failsafe"] == "GCS lost"
-    sp2 = sitl_factory(autopilot="px4", extra=["--speed", "5", "--param", "GF_MAX_HOR_DIST=15", "--param",
+    sp2 = vehicle_models(autopilot="px4", extra=["--speed", "5", "--param", "GF_MAX_HOR_DIST=15", "--param",
                                                "GF_ACTION=2"])
     c2 = mav_factory(sp2.ports[0])
     c2.wait_heartbeat()
@@ -96,7 +97,7 @@ def test_ardupilot_gcs_failsafe_and_px4_geofence(sitl_factory: Callable[..., Sit
         with c2.stream(0, 0, 0, 5.0, 0, 0, 0, 0, 0, 0, 0):
             time.sleep(0.1)
             assert c2.command(176, 129, 6, 0).result == ACCEPTED
-            assert wait_for(lambda: cc.truth(0)["mode"] != "OFFBOARD", 8.0, 0.02)
+            wait_until(lambda: cc.truth(0)["mode"] != "OFFBOARD", 8.0, 0.02)
         tr = cc.truth(0)
         assert tr["mode"] == "AUTO.LOITER" and tr["failsafe"] == "geofence"
         assert 14.0 < tr["local_ned"][0] < 22.0
@@ -124,14 +125,12 @@ def test_message_intervals_and_sequence_numbers_are_per_link(mav_factory: Callab
     """As PX4 and ArduPilot keep rates and sequence numbers per MAVLink instance: a stream turned off on one
     link (the companion's) still goes to the other (the ground station's), and leaves no gap in the
     sequence numbers the first one sees."""
-    from .conftest import start_sitl, stop_sitl_proc
-
     local_position = 32
-    gcs_port = free_udp_ports(1)[0]
+    gcs_port = free_udp_block(1)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", gcs_port))
-    sp = start_sitl(autopilot="px4", extra=["--gcs-port", str(gcs_port),
-                                            "--gcs-local-port-base", str(free_udp_ports(1)[0])])
+    sp = start_vehicle_model(autopilot="px4", extra=["--gcs-port", str(gcs_port),
+                                            "--gcs-local-port-base", str(free_udp_block(1))])
     try:
         c = mav_factory(sp.ports[0])
         c.wait_heartbeat()
@@ -151,19 +150,17 @@ def test_message_intervals_and_sequence_numbers_are_per_link(mav_factory: Callab
         assert len(seqs) > 20 and all((b - a) & 0xFF == 1 for a, b in itertools.pairwise(seqs))
     finally:
         gcs.close()
-        stop_sitl_proc(sp.proc)
+        sp.stop()
 
 
 def test_instances_ports_gcs_link_truth_and_sigterm(tmp_path: Path) -> None:
-    from .conftest import start_sitl, stop_sitl_proc
-
-    gcs_port = free_udp_ports(1)[0]
+    gcs_port = free_udp_block(1)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", gcs_port))
     gcs.settimeout(0.5)
     truth = tmp_path / "truth.jsonl"
-    gcs_local = free_udp_ports(1)[0]
-    sp = start_sitl(instances=3, autopilot="px4",
+    gcs_local = free_udp_block(1)
+    sp = start_vehicle_model(instances=3, autopilot="px4",
                     extra=["--spawn", "0,0;30,0;0,-40", "--truth", str(truth), "--gcs-port", str(gcs_port),
                            "--gcs-local-port-base", str(gcs_local), "--home", "-35.36,149.16,580"])
     try:
@@ -188,7 +185,7 @@ def test_instances_ports_gcs_link_truth_and_sigterm(tmp_path: Path) -> None:
         gcs.close()
         sp.proc.send_signal(signal.SIGTERM)
         rc = sp.proc.wait(timeout=5)
-        stop_sitl_proc(sp.proc)
+        sp.stop()
     assert rc == 0
     records = [json.loads(line) for line in truth.read_text().splitlines()]
     assert {r["instance"] for r in records} == {0, 1, 2}

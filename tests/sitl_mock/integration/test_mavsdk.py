@@ -9,7 +9,7 @@ from typing import Any, TypeVar
 
 import pytest
 
-from .conftest import SitlProcess
+from tests.harness import VehicleModel
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.asyncio import Configuration, Mavsdk  # noqa: E402
@@ -20,7 +20,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noq
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.component_type import ComponentType  # noqa: E402
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+pytestmark = pytest.mark.timeout(120)
 
 T = TypeVar("T")
 # MAVSDK FlightMode values
@@ -40,7 +40,7 @@ async def first(gen: AsyncIterator[T], pred: Callable[[T], bool] = lambda _: Tru
         await gen.aclose()  # type: ignore[attr-defined]
 
 
-async def _fly(sp: SitlProcess, autopilot: str) -> dict[str, Any]:
+async def _fly(sp: VehicleModel, autopilot: str) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -92,9 +92,9 @@ async def _fly(sp: SitlProcess, autopilot: str) -> dict[str, Any]:
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_mavsdk_connect_arm_takeoff_offboard_gimbal_camera(sitl_factory: Callable[..., SitlProcess],
+def test_mavsdk_connect_arm_takeoff_offboard_gimbal_camera(vehicle_models: Callable[..., VehicleModel],
                                                           autopilot: str) -> None:
-    sp = sitl_factory(autopilot=autopilot)
+    sp = vehicle_models(autopilot=autopilot)
     out = asyncio.run(_fly(sp, autopilot))
     assert out["autopilot_type"] == (1 if autopilot == "px4" else 2)  # mavsdk Autopilot enum
     assert abs(out["pos0"].latitude_deg - 47.397742) < 1e-6

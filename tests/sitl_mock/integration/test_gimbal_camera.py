@@ -11,10 +11,10 @@ import pymap3d
 import pytest
 
 from sitl_mock.control import ControlClient
+from tests.harness import VehicleModel, wait_until
+from tests.sitl_mock.integration.mav import MavClient
 
-from .conftest import MavClient, SitlProcess, wait_for
-
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+pytestmark = pytest.mark.timeout(90)
 ACCEPTED, DENIED, UNSUPPORTED = 0, 2, 3
 
 
@@ -35,9 +35,9 @@ def q_yaw(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
 
 
-def test_gimbal_arbitration_and_attitude(sitl_factory: Callable[..., SitlProcess],
+def test_gimbal_arbitration_and_attitude(vehicle_models: Callable[..., VehicleModel],
                                          mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4")
+    sp = vehicle_models(autopilot="px4")
     a = mav_factory(sp.ports[0], source_system=245, source_component=190)
     a.wait_heartbeat()
     # nobody in control: setpoints are ignored
@@ -59,7 +59,7 @@ def test_gimbal_arbitration_and_attitude(sitl_factory: Callable[..., SitlProcess
         time.sleep(0.15)
         mid = cc.truth(0)["gimbal_joints_deg"]["pitch"]
         assert -88.0 > mid > -80.0 or -85 < mid < -35, mid
-        assert wait_for(lambda: abs(cc.truth(0)["gimbal_joints_deg"]["pitch"] + 30.0) < 0.1, 3.0)
+        wait_until(lambda: abs(cc.truth(0)["gimbal_joints_deg"]["pitch"] + 30.0) < 0.1, 3.0)
         # another component's setpoints are ignored
         n_ignored = cc.truth(0)["gimbal_ignored_setpoints"]
         a.mav.srcSystem, a.mav.srcComponent = 246, 191  # another GCS / companion
@@ -76,12 +76,12 @@ def test_gimbal_arbitration_and_attitude(sitl_factory: Callable[..., SitlProcess
         assert np.allclose(np.array(gs.q), q_target, atol=1e-3)
         # limits: pitch -150 is clamped to the -120 limit
         assert a.command(1000, -150, 0, math.nan, math.nan, 12, 0, 0).result == ACCEPTED
-        assert wait_for(lambda: abs(cc.truth(0)["gimbal_joints_deg"]["pitch"] + 120.0) < 0.1, 3.0)
+        wait_until(lambda: abs(cc.truth(0)["gimbal_joints_deg"]["pitch"] + 120.0) < 0.1, 3.0)
         # a 3-axis PX4 gimbal takes a sideways tilt from nadir as roll (no Euler singularity)
         q_side = q_mul(np.array([math.cos(math.radians(10) / 2), math.sin(math.radians(10) / 2), 0, 0]),
                        np.array([math.cos(-math.pi / 4), 0, math.sin(-math.pi / 4), 0]))
         a.mav.gimbal_manager_set_attitude_send(1, 1, 0, 0, list(q_side), math.nan, math.nan, math.nan)
-        assert wait_for(lambda: abs(abs(np.dot(cc.truth(0)["gimbal_q_vehicle"], q_side)) - 1.0) < 1e-9, 3.0)
+        wait_until(lambda: abs(abs(np.dot(cc.truth(0)["gimbal_q_vehicle"], q_side)) - 1.0) < 1e-9, 3.0)
         j = cc.truth(0)["gimbal_joints_deg"]
         assert j["roll"] == pytest.approx(10.0) and j["pitch"] == pytest.approx(-90.0)
         assert j["yaw"] == pytest.approx(0.0, abs=1e-6)
@@ -90,9 +90,9 @@ def test_gimbal_arbitration_and_attitude(sitl_factory: Callable[..., SitlProcess
         assert cc.truth(0)["gimbal_primary"] == [0, 0]
 
 
-def test_ardupilot_gimbal_has_no_roll(sitl_factory: Callable[..., SitlProcess],
+def test_ardupilot_gimbal_has_no_roll(vehicle_models: Callable[..., VehicleModel],
                                       mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="ardupilot")
+    sp = vehicle_models(autopilot="ardupilot")
     a = mav_factory(sp.ports[0])
     a.wait_heartbeat()
     a.command(512, 280)
@@ -113,9 +113,9 @@ def test_ardupilot_gimbal_has_no_roll(sitl_factory: Callable[..., SitlProcess],
         assert cc.truth(0)["gimbal_joints_deg"] == j
 
 
-def test_zoom_types_and_rate(sitl_factory: Callable[..., SitlProcess],
+def test_zoom_types_and_rate(vehicle_models: Callable[..., VehicleModel],
                              mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="px4")
+    sp = vehicle_models(autopilot="px4")
     a = mav_factory(sp.ports[0])
     a.wait_heartbeat()
     ack = a.command(512, 259, target_comp=100)
@@ -129,11 +129,11 @@ def test_zoom_types_and_rate(sitl_factory: Callable[..., SitlProcess],
         time.sleep(0.5)
         f_mid = cc.truth(0)["focal_mm"]
         assert 8.0 < f_mid < 40.0  # 20 mm/s: still moving
-        assert wait_for(lambda: cc.truth(0)["focal_mm"] == pytest.approx(48.0), 4.0)
+        wait_until(lambda: cc.truth(0)["focal_mm"] == pytest.approx(48.0), 4.0)
         cs = a.recv("CAMERA_SETTINGS", 3, lambda m: abs(m.zoomLevel - 100 * (48 - 1) / 99) < 0.01)
         assert cs is not None
         assert a.command(531, 2, 0.0, target_comp=100).result == ACCEPTED  # range 0 % = 1 mm
-        assert wait_for(lambda: cc.truth(0)["focal_mm"] == pytest.approx(1.0), 4.0)
+        wait_until(lambda: cc.truth(0)["focal_mm"] == pytest.approx(1.0), 4.0)
         assert a.command(531, 3, 200.0, target_comp=100).result == DENIED  # outside the focal range
         assert a.command(531, 2, 101.0, target_comp=100).result == DENIED
         assert a.command(531, 1, 1, target_comp=100).result == ACCEPTED  # continuous zoom in
@@ -147,28 +147,28 @@ def test_zoom_types_and_rate(sitl_factory: Callable[..., SitlProcess],
         assert tr["hfov_deg"] == pytest.approx(math.degrees(2 * math.atan(5.0 / (2 * tr["focal_mm"]))))
 
 
-def test_range_only_camera_refuses_focal_length(sitl_factory: Callable[..., SitlProcess],
+def test_range_only_camera_refuses_focal_length(vehicle_models: Callable[..., VehicleModel],
                                                 mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="ardupilot", extra=["--camera-range-zoom-only", "--focal-range", "4,40"])
+    sp = vehicle_models(autopilot="ardupilot", extra=["--camera-range-zoom-only", "--focal-range", "4,40"])
     a = mav_factory(sp.ports[0])
     a.wait_heartbeat()
     assert a.command(531, 3, 20.0, target_comp=100).result == UNSUPPORTED
     assert a.command(531, 4, 30.0, target_comp=100).result == UNSUPPORTED  # horizontal FOV
     assert a.command(531, 2, 50.0, target_comp=100).result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["focal_mm"] == pytest.approx(22.0), 4.0)
+        wait_until(lambda: cc.truth(0)["focal_mm"] == pytest.approx(22.0), 4.0)
 
 
-def test_camera_fov_status_geometry(sitl_factory: Callable[..., SitlProcess],
+def test_camera_fov_status_geometry(vehicle_models: Callable[..., VehicleModel],
                                     mav_factory: Callable[..., MavClient]) -> None:
     """CAMERA_FOV_STATUS q = Rz(heading) * gimbal q; the image centre lies on its optical axis."""
-    sp = sitl_factory(autopilot="px4", extra=["--speed", "3", "--param", "MIS_TAKEOFF_ALT=20"])
+    sp = vehicle_models(autopilot="px4", extra=["--speed", "3", "--param", "MIS_TAKEOFF_ALT=20"])
     a = mav_factory(sp.ports[0])
     a.wait_heartbeat()
     assert a.command(400, 1).result == ACCEPTED
     assert a.command(22, *([math.nan] * 7)).result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["z"] > 19.8, 15.0)
+        wait_until(lambda: cc.truth(0)["z"] > 19.8, 15.0)
     assert a.command(1001, -2, -2, -1, -1, 0, 0, 0).result == ACCEPTED
     assert a.command(1000, -60, 40, math.nan, math.nan, 12, 0, 0).result == ACCEPTED
     time.sleep(1.0)
@@ -190,9 +190,9 @@ def test_camera_fov_status_geometry(sitl_factory: Callable[..., SitlProcess],
     assert fov.vfov == pytest.approx(math.degrees(2 * math.atan(3.0 / 16.0)), abs=1e-3)
 
 
-def test_camera_proxied_by_autopilot(sitl_factory: Callable[..., SitlProcess],
+def test_camera_proxied_by_autopilot(vehicle_models: Callable[..., VehicleModel],
                                      mav_factory: Callable[..., MavClient]) -> None:
-    sp = sitl_factory(autopilot="ardupilot", extra=["--camera-proxy"])
+    sp = vehicle_models(autopilot="ardupilot", extra=["--camera-proxy"])
     a = mav_factory(sp.ports[0])
     a.wait_heartbeat()
     ack = a.command(512, 259, 1)  # CAMERA_INFORMATION of camera 1, asked of the autopilot
@@ -202,6 +202,6 @@ def test_camera_proxied_by_autopilot(sitl_factory: Callable[..., SitlProcess],
     assert a.command(531, 2, 100.0, 2).result == DENIED  # there is no camera 2
     assert a.command(531, 2, 100.0, 1).result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
-        assert wait_for(lambda: cc.truth(0)["focal_mm"] == pytest.approx(100.0), 8.0)
+        wait_until(lambda: cc.truth(0)["focal_mm"] == pytest.approx(100.0), 8.0)
     # the camera component itself still answers
     assert a.command(531, 2, 0.0, target_comp=100).result == ACCEPTED
