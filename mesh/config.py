@@ -36,7 +36,8 @@ from mesh.keys import check_swarm
 from mesh.messages import DEFAULT_LIMITS, Limits
 
 # Set as the ZENOH_RUNTIME environment variable of a child process (before it imports zenoh) to run
-# Zenoh on one worker thread: 3 threads per process instead of 7, 10-20 % less CPU (notes/scale.md).
+# Zenoh on one worker thread: 3 threads per process instead of 7, 10-20 % less CPU (docs/architecture.md,
+# "Costs the design rests on").
 SINGLE_WORKER_RUNTIME = ("(app: (worker_threads: 1, max_blocking_threads: 1), acc: (handover: app), "
                          "tx: (handover: app), rx: (handover: app), net: (handover: app))")
 
