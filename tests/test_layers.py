@@ -15,6 +15,8 @@ checks it against ``RULES``. A failure names the file, the line, the import and 
 5. ``companion.record`` does not reach into ``companion.sim``'s private names.
 6. No package imports a leading-underscore name (module or attribute) from another package. The tests are
    not held to this one: they test private helpers on purpose.
+7. Each other package imports, of ours, only what ``MAY_IMPORT`` lists (the "may import" column of
+   docs/architecture.md's table of layers).
 """
 
 from __future__ import annotations
@@ -46,6 +48,19 @@ COVERAGE_LIBRARIES = {
 COVERAGE_FILE_EXCEPTIONS = {
     ("companion/coverage/density_files.py", "matplotlib.image"): "the PNG decoder of a raster density map, "
     "imported only when a .png map is read: the engine never loads matplotlib",
+}
+
+
+#: the other packages: what each may import of ours besides itself (a package, or one module of it)
+MAY_IMPORT = {
+    # implements gimbal's link Protocol: VehicleLinkError / CommandError subclass gimbal.errors' link errors
+    "companion.vehicle": ("gimbal.errors",),
+    "companion.node": ("companion.coverage", "companion.vehicle", "gimbal", "mesh", "companion.record"),
+    "companion.operator": ("companion.coverage", "mesh"),
+    # companion.record.format: the sim reads the companions' flight records
+    "companion.sim": ("companion.coverage", "mesh", "gimbal.mapping", "sitl_mock.control", "companion.record"),
+    # public names only (rule 5): SimResult, write_figures
+    "companion.record": ("companion.coverage", "companion.sim"),
 }
 
 
@@ -163,6 +178,17 @@ def record_keeps_out_of_sim_privates(imp: Import) -> str | None:
     return None
 
 
+def only_what_the_table_lists(own: str) -> Callable[[Import], str | None]:
+    allowed = MAY_IMPORT[own]
+
+    def check(imp: Import) -> str | None:
+        if imp.top not in OURS or imp.reaches(own) or any(imp.reaches(a) for a in allowed):
+            return None
+        return f"{imp.target} is not among what {own} may import: {', '.join(allowed) or 'nothing of ours'}"
+
+    return check
+
+
 @dataclass(frozen=True)
 class Rule:
     name: str
@@ -178,6 +204,8 @@ RULES = (
     Rule("companion.record does not reach into companion.sim's private names", ("companion/record",),
          record_keeps_out_of_sim_privates),
     Rule("no package imports another package's private names", PACKAGES, private_parts_across_packages),
+    *(Rule(f"{own} imports only what the table of layers lists", (own.replace(".", "/"),),
+           only_what_the_table_lists(own)) for own in MAY_IMPORT),
 )
 
 
