@@ -11,12 +11,16 @@ from __future__ import annotations
 import json
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 import click
 
 from companion.coverage.errors import InputError
+
+#: ``ptzcov sim``'s exit status when every companion refused its vehicle at start-up (1: any other failure)
+EXIT_NO_DRONE_FLEW = 3
 
 
 @click.command("sim")
@@ -40,8 +44,9 @@ from companion.coverage.errors import InputError
 @click.option("--local-port-base", default=24540, show_default=True, help="... from local port this+i.")
 @click.option("--gcs-port", default=14550, show_default=True, help="Ground-station port (0: no GCS link).")
 @click.option("--control-port", default=0, show_default=True, help="Vehicle-model control port (0: any free).")
-@click.option("--sitl-param", "sitl_params", multiple=True, metavar="NAME=VALUE",
-              help="Autopilot parameter for every vehicle model (repeatable), e.g. MPC_TKO_SPEED=3.")
+@click.option("--sitl-param", "sitl_params", multiple=True, metavar="[DRONE:]NAME=VALUE",
+              help="Autopilot parameter for every vehicle model, or with DRONE: for that drone's alone "
+                   "(repeatable), e.g. MPC_TKO_SPEED=3 or 2:COM_OBL_RC_ACT=7.")
 @click.option("--run-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where configurations, logs and flight records go (default ./ptzcov-runs/<name>-<time>).")
 @click.option("--change-density", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
@@ -84,8 +89,8 @@ def _full(options: Any, as_json: bool, plot_dir: Path | None) -> None:
     from rich.live import Live
 
     from companion.sim.procs import ProcessError
-    from companion.sim.progress import render
-    from companion.sim.swarm import Swarm, summary
+    from companion.sim.progress import refused_table, render
+    from companion.sim.swarm import Swarm, SwarmRefused, refused_summary, summary
 
     console = Console(stderr=True)
     try:
@@ -103,9 +108,21 @@ def _full(options: Any, as_json: bool, plot_dir: Path | None) -> None:
 
     swarm.progress = progress
     failed: str | None = None
+    wall0 = time.monotonic()
     try:
         with live:
             result = swarm.run()
+    except SwarmRefused as exc:
+        signal.signal(signal.SIGTERM, previous)
+        console.print(refused_table(exc.drones))
+        data = refused_summary(swarm.scenario, exc.drones, options.run_dir, options.mesh_listen,
+                               time.monotonic() - wall0)
+        (options.run_dir / "summary.json").write_text(json.dumps(data), encoding="utf-8")
+        console.print(f"[red]ptzcov sim: no drone could fly:[/red] every companion refused its vehicle "
+                      f"(logs in {options.run_dir / 'logs'})")
+        if as_json:
+            click.echo(json.dumps(data))
+        sys.exit(EXIT_NO_DRONE_FLEW)
     except KeyboardInterrupt:
         failed = "interrupted"
         result = None

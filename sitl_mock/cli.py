@@ -53,14 +53,26 @@ def _read_key(path: str) -> bytes:
     return key
 
 
-def _parse_params(items: tuple[str, ...]) -> dict[str, float]:
-    out: dict[str, float] = {}
+def _parse_params(items: tuple[str, ...], instances: int) -> list[dict[str, float]]:
+    """Each instance's overrides: ``NAME=VALUE`` for every vehicle, ``I:NAME=VALUE`` for vehicle I alone
+    (0-based, as --base-port counts; it wins over the all-vehicle one)."""
+    every: dict[str, float] = {}
+    own: list[dict[str, float]] = [{} for _ in range(instances)]
     for it in items:
-        name, sep, value = it.partition("=")
+        target, name, sep, value = None, *it.partition("=")
         if not sep:
-            raise click.BadParameter(f"--param {it!r}: expected NAME=VALUE")
-        out[name.strip().upper()] = float(value)
-    return out
+            raise click.BadParameter(f"--param {it!r}: expected NAME=VALUE or INSTANCE:NAME=VALUE")
+        if ":" in name:
+            index, _, name = name.partition(":")
+            if not index.strip().isdigit() or not 0 <= int(index) < instances:
+                raise click.BadParameter(f"--param {it!r}: instance must be 0..{instances - 1}")
+            target = int(index)
+        try:
+            number = float(value)
+        except ValueError:
+            raise click.BadParameter(f"--param {it!r}: {value!r} is not a number") from None
+        (every if target is None else own[target])[name.strip().upper()] = number
+    return [{**every, **mine} for mine in own]
 
 
 @click.command("sitl", context_settings={"help_option_names": ["-h", "--help"]})
@@ -88,7 +100,8 @@ def _parse_params(items: tuple[str, ...]) -> dict[str, float]:
 @click.option("--camera-proxy", is_flag=True,
               help="The autopilot also serves the camera as camera_device_id 1 (besides comp 100).")
 @click.option("--focal-range", default="1,100", show_default=True, help="MIN,MAX focal length (mm).")
-@click.option("--param", "params", multiple=True, help="Override an autopilot parameter: NAME=VALUE.")
+@click.option("--param", "params", multiple=True,
+              help="Override an autopilot parameter: NAME=VALUE (every vehicle) or I:NAME=VALUE (vehicle I, 0-based).")
 @click.option("--wind", default="0,0", show_default=True, help="Wind N,E (m/s).")
 @click.option("--position-noise", default=0.0, show_default=True, help="1-sigma noise on reported positions (m).")
 def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: float, base_port: int,
@@ -107,7 +120,7 @@ def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: fl
     points = _parse_spawn(spawn, instances)
     fmin, fmax = (float(v) for v in focal_range.split(","))
     wn, we = (float(v) for v in wind.split(","))
-    overrides = _parse_params(params)
+    overrides = _parse_params(params, instances)
     key = _read_key(signing_key) if signing_key else None
     configs = []
     for i in range(instances):
@@ -119,7 +132,7 @@ def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: fl
             spawn_e_m=points[i][0], spawn_n_m=points[i][1],
             target_port=base_port + i, local_port=local_port_base + i if local_port_base else 0,
             gcs_port=gcs_port, gcs_local_port=gcs_local_port_base + i if gcs_port and gcs_local_port_base else 0,
-            camera=cam, camera_proxy=camera_proxy, params=overrides, wind_ne_m_s=(wn, we),
+            camera=cam, camera_proxy=camera_proxy, params=overrides[i], wind_ne_m_s=(wn, we),
             position_noise_m=position_noise,
             loss_pct=loss_pct, latency_ms=latency_ms, jitter_ms=jitter_ms))
     try:

@@ -39,12 +39,16 @@ from companion.node.loop import FixedRateLoop
 from companion.node.states import IN_CONTROL, FlightState, accept, stagger_altitude_m, status_mode
 from companion.node.tick import ControlCore, MapRefused, ReadBack, mesh_to_controller_neighbour, parse_operator_map
 from companion.record.format import RecordWriter
+from companion.vehicle.errors import FailsafeConfigError
 
 log = logging.getLogger("companion")
 T = TypeVar("T")
 
 #: the autopilot parameters after which it stops flying a dead companion's last setpoint (s)
 SETPOINT_LOSS_PARAMS = ("COM_OF_LOSS_T", "GUID_TIMEOUT")
+#: the process's exit status when the start-up check refused the vehicle's failsafe configuration (the
+#: systemd unit does not restart on it: restarting does not change the parameters)
+EXIT_REFUSED = 3
 #: read-back problems that mean the autopilot's data is not reaching us (an outage of the link)
 OUTAGE = ("autopilot link lost", "telemetry stale", "no position")
 #: a switch to the autopilot's hold mode this soon (simulated s) after an outage is its own offboard-loss
@@ -114,6 +118,14 @@ class CompanionApp:
         log.info("%s: %s", name, detail, extra={"event": name})
         if self.record is not None:
             self.record.write("event", t=self.t(), event=name, detail=detail)
+
+    def _refuse(self, exc: FailsafeConfigError) -> None:
+        """The start-up check refused the vehicle's failsafe configuration: say why, in the log and in the
+        flight record (an ``event`` named ``refused`` with every refused parameter), before exiting."""
+        log.error("refused to fly: %s", exc, extra={"event": "refused"})
+        if self.record is not None:
+            self.record.write("event", t=self.t(), event="refused", detail=exc.reason, autopilot=exc.autopilot,
+                              refused=[{"param": f.param, "value": f.value, "text": f.text} for f in exc.refused])
 
     # ------------------------------------------------------------------ set-up
     def _open_vehicle(self) -> None:
@@ -213,7 +225,11 @@ class CompanionApp:
         if c.record_path:
             self.record = RecordWriter(c.record_path)
         try:
-            await asyncio.to_thread(self._open_vehicle)
+            try:
+                await asyncio.to_thread(self._open_vehicle)
+            except FailsafeConfigError as exc:
+                self._refuse(exc)
+                return EXIT_REFUSED
             await asyncio.to_thread(self._open_mesh)
             assert self.core is not None
             if self.record is not None:

@@ -1,8 +1,10 @@
 """``ptzcov companion --config FILE``: one drone's companion process (what runs on the onboard computer).
 
 The configuration is read and checked first; a bad file exits with status 2 and a message naming the key,
-before any MAVLink or mesh traffic. SIGINT/SIGTERM stop it cleanly: the vehicle is left holding and the
-gimbal released.
+before any MAVLink or mesh traffic. A vehicle whose failsafe parameters the start-up check refuses
+(docs/safety.md) exits with status 3, naming each refused parameter and its value, without taking control.
+Any other failure exits with 1. SIGINT/SIGTERM stop it cleanly (status 0): the vehicle is left holding and
+the gimbal released.
 """
 
 from __future__ import annotations

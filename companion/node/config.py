@@ -25,6 +25,8 @@ from companion.coverage.fields import Fields
 from companion.coverage.scenario import parse_camera, parse_limits  # the scenario's readers: same keys and checks
 from companion.vehicle.connection import parse_connection_string
 from companion.vehicle.errors import VehicleLinkError
+from companion.vehicle.failsafe import ARDUPILOT_PARAMS as ARDUPILOT_FAILSAFE_PARAMS
+from companion.vehicle.failsafe import PX4_PARAMS as PX4_FAILSAFE_PARAMS
 
 #: [control] min_rate_hz when unset (Hz): the governor's floor
 DEFAULT_MIN_RATE_HZ = 2.0
@@ -46,7 +48,8 @@ class VehicleSettings:
     setpoint_rate_hz: float = 7.0
     #: refuse to fly when the autopilot's failsafe parameters would leave the drone flying uncontrolled
     check_failsafe: bool = True
-    failsafe_override: bool = False
+    #: refused failsafe parameters to fly with anyway, each by name (docs/safety.md); never a blanket switch
+    failsafe_override: tuple[str, ...] = ()
     connect_timeout_s: float = 30.0
     #: telemetry older than this (s) means the companion cannot see its vehicle: hold
     stale_telemetry_s: float = 1.0
@@ -126,6 +129,22 @@ def _bool(f: Fields, name: str, default: bool) -> bool:
     return value
 
 
+def _failsafe_override(f: Fields) -> tuple[str, ...]:
+    """``failsafe_override``: a list of the checked parameters' names (an override must say what it
+    overrides: ``true`` is refused, ``false`` or ``[]`` overrides nothing)."""
+    value = f.raw("failsafe_override", [])
+    if value is False:
+        return ()
+    checked = sorted({*PX4_FAILSAFE_PARAMS, *ARDUPILOT_FAILSAFE_PARAMS})
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise f.fail("failsafe_override", f"must list the parameters to override by name, e.g. [\"COM_OBL_RC_ACT\"], "
+                                          f"got {value!r} (checked: {' '.join(checked)})")
+    unknown = [v for v in value if v not in checked]
+    if unknown:
+        raise f.fail("failsafe_override", f"{unknown[0]!r} is not a checked parameter (checked: {' '.join(checked)})")
+    return tuple(value)
+
+
 def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
     """Build a CompanionConfig from a parsed TOML table (same keys as the file)."""
     top = Fields(data, source, "", ConfigError)
@@ -166,7 +185,7 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         signing_key=vf.string("signing_key", None),
         setpoint_rate_hz=vf.number("setpoint_rate_hz", 7.0, minimum=5.0, maximum=200.0),
         check_failsafe=_bool(vf, "check_failsafe", True),
-        failsafe_override=_bool(vf, "failsafe_override", False),
+        failsafe_override=_failsafe_override(vf),
         connect_timeout_s=vf.number("connect_timeout_s", 30.0, positive=True),
         stale_telemetry_s=vf.number("stale_telemetry_s", 1.0, positive=True, maximum=10.0),
         gimbal_component=vf.integer("gimbal_component", 1, minimum=1),

@@ -25,11 +25,12 @@ import threading
 import time
 import tomllib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from companion.coverage.density_files import load_density_file
+from companion.coverage.errors import InputError
 from companion.coverage.scenario import Scenario, resolve_scenario_path
 from companion.sim.configs import (
     DEFAULT_ORIGIN,
@@ -40,6 +41,10 @@ from companion.sim.configs import (
 )
 from companion.sim.monitor import MONITOR_TRUTH_FIELDS, Monitor
 from companion.sim.procs import Child, ProcessError, python_argv, stop_all
+
+#: ``ptzcov companion``'s exit status when the start-up check refused its vehicle's failsafe parameters
+#: (companion.node.app.EXIT_REFUSED, not imported: this module starts companions, it does not run one)
+COMPANION_EXIT_REFUSED = 3
 
 #: The companions run at this nice level, the vehicle model, the router and the monitor at the caller's. On
 #: a saturated machine (32 drones on 2 cores) the simulated world must not starve: at equal priority the
@@ -82,9 +87,10 @@ class DroneLive:
     """What the sim knows of one drone right now (for progress and the summary)."""
 
     id: int
-    mode: str = "starting"
+    mode: str = "starting"  # the companion's status mode; "refused" when its start-up check refused to fly
     link: dict[str, float] = field(default_factory=dict)
     in_control: bool = False
+    reason: str | None = None  # why it was refused: every refused parameter as NAME = VALUE
 
 
 @dataclass
@@ -114,8 +120,21 @@ def _raw_density(scenario_path: Path) -> dict[str, Any]:
     return table
 
 
+class SwarmRefused(ProcessError):
+    """Every companion's start-up check refused its vehicle: no drone could fly. ``drones`` says why."""
+
+    def __init__(self, drones: dict[int, DroneLive]) -> None:
+        self.drones = drones
+        super().__init__("no drone could fly: " + "; ".join(f"drone {i} refused ({d.reason})"
+                                                            for i, d in sorted(drones.items())))
+
+
 class Swarm:
-    """One run of the full simulation. ``run()`` blocks; ``request_stop()`` may be called from any thread."""
+    """One run of the full simulation. ``run()`` blocks; ``request_stop()`` may be called from any thread.
+
+    A drone whose companion refuses its vehicle at start-up (exit status 3: the failsafe check) is marked
+    ``refused`` with the reason and left on the ground; the others fly, and only they are monitored. If every
+    drone is refused, ``run()`` raises ``SwarmRefused``."""
 
     def __init__(self, options: SwarmOptions, progress: Callable[[float, float, dict[int, DroneLive], Monitor], None]
                  | None = None) -> None:
@@ -123,6 +142,9 @@ class Swarm:
         self.progress = progress
         self.scenario = Scenario.load(options.scenario)
         self.scenario_path = resolve_scenario_path(options.scenario)
+        #: each drone's vehicle-model instance (its rank in the scenario; also its ports' offset)
+        self.ranks = {d.id: k for k, d in enumerate(self.scenario.drones)}
+        self.sitl_params = [self._instance_param(p) for p in options.sitl_params]
         self.children: list[Child] = []
         self.stop_event = threading.Event()
         self.drones = {d.id: DroneLive(d.id) for d in self.scenario.drones}
@@ -154,7 +176,7 @@ class Swarm:
                            "--speed", f"{o.speed:g}", "--base-port", str(o.base_port),
                            "--local-port-base", str(o.local_port_base), "--gcs-port", str(o.gcs_port),
                            "--control-port", str(control))
-        for p in o.sitl_params:
+        for p in self.sitl_params:
             argv += ["--param", p]
         if o.mavlink_loss_pct > 0:
             argv += ["--loss", f"{o.mavlink_loss_pct:g}"]
@@ -162,6 +184,16 @@ class Swarm:
         self.children.append(child)
         child.wait_ready("READY", 30.0)
         return control
+
+    def _instance_param(self, item: str) -> str:
+        """``DRONE:NAME=VALUE`` (the scenario's drone id) -> the vehicle model's ``INSTANCE:NAME=VALUE``."""
+        head, sep, rest = item.partition(":")
+        if not sep or "=" in head:
+            return item
+        if not head.strip().isdigit() or int(head) not in self.ranks:
+            raise InputError("--sitl-param", item, f"no drone {head.strip()!r} in the scenario "
+                             f"(drones: {' '.join(str(i) for i in self.ranks)})")
+        return f"{self.ranks[int(head)]}:{rest}"
 
     def _start_router(self) -> None:
         argv = python_argv("-m", "mesh.router", "--listen", self.o.mesh_listen, "--lease-ms", "2000")
@@ -213,7 +245,14 @@ class Swarm:
         self._status_sub = op.session.declare_subscriber(f"ptzcov/{SWARM}/drone/*/status", self._on_status)
         self._publish_configuration(op)
         self._wait_alive(op)
-        res = op.command("start", "all", expect=set(self.drones), timeout_s=10.0)
+        flying = self.flying_ids()
+        if not flying:
+            raise SwarmRefused(self.drones)
+        if len(flying) < len(self.drones):  # the monitor watches the drones that fly
+            sc = self.scenario
+            self.scenario = replace(sc, drones=tuple(d for d in sc.drones if d.id in flying))
+            self.scenario.__dict__.pop("problem", None)
+        res = op.command("start", "all", expect=flying, timeout_s=10.0)
         if res.missing:
             raise ProcessError(f"drones {sorted(res.missing)} did not acknowledge start")
         refused = {i: a.detail for i, a in res.acks.items() if not a.accepted}
@@ -233,19 +272,25 @@ class Swarm:
         stop_all([c for c in self.children if c.name.startswith("companion")])
         stop_all([c for c in self.children if not c.name.startswith("companion")])
 
+    def flying_ids(self) -> set[int]:
+        """The drones not refused at start-up."""
+        return {i for i, d in self.drones.items() if d.mode != "refused"}
+
     def run(self) -> SwarmResult:
         from sitl_mock.control import ControlClient
 
-        monitor = Monitor(self.scenario)
         wall0 = time.monotonic()
-        result = SwarmResult(monitor, self.drones, self.o.run_dir, False, 0.0, 0.0, self.o.mesh_listen)
+        result: SwarmResult | None = None
         try:
             self.start()
+            monitor = Monitor(self.scenario)  # after start: without the drones refused there
+            result = SwarmResult(monitor, self.drones, self.o.run_dir, False, 0.0, 0.0, self.o.mesh_listen)
             with ControlClient(self.control_port) as cc:
                 self._monitor(cc, self.op, monitor, result)
         finally:
             self.close()
-            result.wall_time_s = time.monotonic() - wall0
+            if result is not None:
+                result.wall_time_s = time.monotonic() - wall0
         return result
 
     def _publish_configuration(self, op: Any) -> None:
@@ -263,12 +308,19 @@ class Swarm:
                 op.set_view_angle(d.id, yaw=v.yaw_rad, pan=v.pan_rad, tilt=v.tilt_rad, gain=v.gain_per_s)
 
     def _wait_alive(self, op: Any) -> None:
-        want = set(self.drones)
         deadline = time.monotonic() + self.o.start_timeout_s
         while time.monotonic() < deadline and not self.stop_event.is_set():
-            for c in self.children:
+            for c in list(self.children):
                 if not c.alive():
+                    drone_id = _companion_id(c.name)
+                    if drone_id is not None and c.proc.poll() == COMPANION_EXIT_REFUSED:
+                        self._mark_refused(drone_id, c)
+                        self.children.remove(c)  # exited as it should: not a child that died
+                        continue
                     raise ProcessError(f"{c.name} exited with {c.proc.poll()} during start-up: {c.tail()}")
+            want = self.flying_ids()
+            if not want:
+                return
             alive = op.alive_ids(timeout_s=0.3)
             ready = {i for i, d in self.drones.items() if d.mode == "idle"}
             if want <= alive and want <= ready:
@@ -276,6 +328,23 @@ class Swarm:
             time.sleep(0.2)
         raise ProcessError(f"companions not ready within {self.o.start_timeout_s:g} s: "
                            f"{ {i: d.mode for i, d in self.drones.items()} }")
+
+    def _mark_refused(self, drone_id: int, child: Child) -> None:
+        """The reason from the companion's flight record (its ``refused`` event), else its log's last line."""
+        from companion.record.format import read_records
+
+        reason = None
+        record = self.o.run_dir / "records" / f"drone-{drone_id}.jsonl"
+        with contextlib.suppress(OSError):
+            for rec in read_records(record):
+                if rec.get("type") == "event" and rec.get("event") == "refused":
+                    reason = str(rec.get("detail"))
+        if reason is None:
+            lines = child.tail(2000).strip().splitlines()
+            reason = lines[-1] if lines else f"exit status {COMPANION_EXIT_REFUSED}"
+        with self._lock:
+            d = self.drones[drone_id]
+            d.mode, d.reason = "refused", reason
 
     def _on_status(self, sample: Any) -> None:
         from mesh import DroneStatus, decode
@@ -286,7 +355,8 @@ class Swarm:
             m = decode(sample.payload.to_bytes(), expect_kind="status")
         except Exception:
             return
-        if pk is None or pk.drone_id not in self.drones or not isinstance(m, DroneStatus):
+        if pk is None or pk.drone_id not in self.drones or not isinstance(m, DroneStatus) \
+                or self.drones[pk.drone_id].mode == "refused":
             return
         if m.drone_id != pk.drone_id:
             return
@@ -315,14 +385,15 @@ class Swarm:
             # all at one simulated instant: one request per drone spans seconds on a loaded machine, and
             # distances between such samples are not separations
             snapshot = cc.truths(MONITOR_TRUTH_FIELDS)
-            truths = {d.id: snapshot[k] for k, d in enumerate(self.scenario.drones)}
+            truths = {d.id: snapshot[self.ranks[d.id]] for d in self.scenario.drones}
             with self._lock:
-                in_control = {i: d.mode in ("coverage", "paused") for i, d in self.drones.items()}
-                covering = all(d.mode == "coverage" for d in self.drones.values())
+                flying = [d for d in self.drones.values() if d.mode != "refused"]
+                in_control = {d.id: d.mode in ("coverage", "paused") for d in flying}
+                covering = all(d.mode == "coverage" for d in flying)
             # once every drone has covered, a brief pause of one (stale inputs on a lossy link) does not
             # make a reached target unreached
-            covered_once.update(i for i, d in self.drones.items() if d.mode == "coverage")
-            all_started = len(covered_once) == len(self.drones)
+            covered_once.update(d.id for d in flying if d.mode == "coverage")
+            all_started = len(covered_once) == len(flying)
             area = monitor.sample(t, truths, in_control)
             result.sim_time_s = t
             if self.progress is not None:
@@ -359,6 +430,31 @@ class Swarm:
         monitor.set_scenario(self.scenario)
 
 
+def _companion_id(child_name: str) -> int | None:
+    head, _, tail = child_name.partition("-")
+    return int(tail) if head == "companion" and tail.isdigit() else None
+
+
+def refused_drone(d: DroneLive) -> dict[str, Any]:
+    """A refused drone's entry in the summary's ``drones``."""
+    return {"id": d.id, "state": "refused", "reason": d.reason}
+
+
+def refused_summary(scenario: Scenario, drones: dict[int, DroneLive], run_dir: Path, mesh_endpoint: str,
+                    wall_time_s: float) -> dict[str, Any]:
+    """The summary of a run in which no drone could fly (``SwarmRefused``): the same keys as ``summary``,
+    nothing measured, every drone ``refused`` with its reason."""
+    return {
+        "scenario": scenario.name, "mode": "full", "reached_target": False,
+        "target": scenario.objective.target_coverage,
+        "final_coverage": {"area": None, "weighted": None}, "coverage_over_time": [],
+        "min_separation_m": {"horizontal": None, "3d": None}, "sim_time_s": 0.0, "steps": 0,
+        "drones": [refused_drone(d) for _, d in sorted(drones.items())], "violations": [],
+        "wall_time_s": round(wall_time_s, 3), "speed": None, "mesh_endpoint": mesh_endpoint,
+        "run_dir": str(run_dir),
+    }
+
+
 def default_run_dir(scenario: str) -> Path:
     """``./ptzcov-runs/<scenario>-<time>``."""
     stem = Path(scenario).stem if os.sep in scenario else scenario
@@ -384,6 +480,8 @@ def summary(result: SwarmResult) -> dict[str, Any]:
         gap = max(track.max_gap_s, live.link.get("setpoint_gap_s", 0.0))
         d["max_setpoint_gap_s"] = round(gap, 4)
         d["state"] = live.mode
+    data["drones"] = sorted(data["drones"] + [refused_drone(d) for d in result.drones.values()
+                                              if d.mode == "refused"], key=lambda d: int(d["id"]))
     data["sim_time_s"] = round(result.sim_time_s, 3)
     data["wall_time_s"] = round(result.wall_time_s, 3)
     data["speed"] = round(result.sim_time_s / result.wall_time_s, 3) if result.wall_time_s > 0 else None

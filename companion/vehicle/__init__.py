@@ -40,6 +40,7 @@ from companion.vehicle.errors import (
 from companion.vehicle.failsafe import FailsafeReport, Finding
 from companion.vehicle.frames import GeodeticOrigin
 from companion.vehicle.link import LinkConfig, VehicleLink
+from companion.vehicle.params import ParamEncoding
 from companion.vehicle.setpoints import SetpointStreamer, VelocityCommand
 from companion.vehicle.state import LinkHealth, VehicleState
 
@@ -57,6 +58,7 @@ __all__ = [
     "GimbalError",
     "LinkConfig",
     "LinkHealth",
+    "ParamEncoding",
     "Px4Autopilot",
     "SetpointStreamer",
     "VehicleLink",

@@ -14,6 +14,9 @@ camera clients catch this link's errors without knowing it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 from gimbal.errors import CameraError as CameraError
 from gimbal.errors import GimbalError as GimbalError
 from gimbal.errors import LinkCommandError, LinkError
@@ -61,4 +64,15 @@ class ControlError(VehicleLinkError):
 
 
 class FailsafeConfigError(VehicleLinkError):
-    """The vehicle's failsafe parameters would leave it flying on with no one in control."""
+    """The vehicle's failsafe parameters would leave it flying on with no one in control, or stop its motors
+    in the air. ``refused`` holds every refused finding (``companion.vehicle.failsafe.Finding``: ``param``,
+    ``value`` as read, ``text``); ``reason`` is one line naming each as ``NAME = VALUE``."""
+
+    def __init__(self, autopilot: str, refused: Sequence[Any], summary: str = "") -> None:
+        self.autopilot = autopilot
+        self.refused = list(refused)
+        self.reason = "; ".join(f.line() for f in self.refused)
+        super().__init__(
+            f"{autopilot} failsafe configuration refused: {self.reason}. Set the parameters, or name each in "
+            "the companion configuration's vehicle.failsafe_override" + (f"\n{summary}" if summary else "")
+        )

@@ -1,10 +1,16 @@
 """Start-up checks: what will the vehicle do if the companion dies or the link drops?
 
-``check_px4(params)`` / ``check_ardupilot(params)`` take the parameter values read from the vehicle (``None``
-for a parameter the vehicle did not return) and give a ``FailsafeReport``: one ``Finding`` per parameter
-with a plain-language consequence, at level ``ok``, ``warn`` or ``refuse``. ``refuse`` means the setting
-would leave the drone flying on with no one in control; ``FailsafeReport.enforce(override=False)`` raises
-``FailsafeConfigError`` for those unless the operator overrides.
+``check_px4(params)`` / ``check_ardupilot(params)`` take the parameter values as the vehicle holds them
+(``VehicleLink.read_params`` decodes PARAM_VALUE by its type and the autopilot's encoding; ``None`` for a
+parameter the vehicle did not return) and give a ``FailsafeReport``: one ``Finding`` per parameter with a
+plain-language consequence, at level ``ok``, ``warn`` or ``refuse``. ``refuse`` means the setting would
+leave the drone flying on with no one in control, or would stop its motors in the air;
+``FailsafeReport.enforce(override=...)`` raises ``FailsafeConfigError`` naming every refused parameter and its
+value, unless each is overridden by name.
+
+Refused on PX4 (values from PX4's parameter metadata, v1.14-v1.16: ``src/modules/commander/commander_params.c``,
+``src/modules/navigator/geofence_params.c``): COM_OF_LOSS_T above 5 s or unreadable; COM_OBL_RC_ACT 6
+(Terminate), 7 (Disarm), any value PX4 does not define, or unreadable; GF_ACTION 4 (Terminate).
 
 PX4: COM_OF_LOSS_T (offboard loss timeout, s), COM_OBL_RC_ACT (what to do then), GF_ACTION and the fence
 distances. ArduPilot: GUID_TIMEOUT (guided velocity timeout, s), FS_GCS_ENABLE/FS_GCS_TIMEOUT, FENCE_ENABLE,
@@ -13,7 +19,8 @@ FENCE_ACTION.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -27,17 +34,22 @@ MAX_SETPOINT_LOSS_TIMEOUT_S = 5.0
 PX4_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST")
 ARDUPILOT_PARAMS = ("GUID_TIMEOUT", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FENCE_ENABLE", "FENCE_ACTION")
 
+#: COM_OBL_RC_ACT (PX4 v1.14-v1.16; 2 is "Manual" in v1.14's metadata, "Stabilized" from v1.15)
 PX4_OBL_ACTIONS = {
     0: "switch to Position mode (a pilot on RC must then fly it; without RC PX4 applies its RC-loss action)",
     1: "switch to Altitude mode (a pilot on RC must then fly it)",
-    2: "switch to Manual mode (a pilot on RC must then fly it)",
+    2: "switch to Stabilized (Manual) mode (a pilot on RC must then fly it)",
     3: "Return to launch",
     4: "Land",
     5: "Hold (loiter) in place",
     6: "Terminate (motors off: it falls)",
     7: "Disarm (motors off: it falls if airborne)",
 }
-PX4_GF_ACTIONS = {0: "nothing", 1: "a warning only", 2: "Hold", 3: "Return", 4: "Terminate", 5: "Land"}
+PX4_OBL_REFUSED = (6, 7)  # motors off in the air when the companion dies
+#: GF_ACTION
+PX4_GF_ACTIONS = {0: "nothing", 1: "a warning only", 2: "Hold", 3: "Return", 4: "Terminate (motors off: it falls)",
+                  5: "Land"}
+PX4_GF_REFUSED = (4,)
 AP_FS_GCS = {
     0: "disabled",
     1: "RTL",
@@ -64,8 +76,17 @@ class Finding:
 
     level: Level
     param: str
-    value: float | None
+    value: float | None  # as the vehicle holds it (an int for an integer parameter); None: not read
     text: str
+
+    @property
+    def value_text(self) -> str:
+        """The value as read: ``7`` for an integer, ``1.5`` for a float, ``unreadable`` for None."""
+        return _value_text(self.value)
+
+    def line(self) -> str:
+        """``NAME = VALUE: consequence``."""
+        return f"{self.param} = {self.value_text}: {self.text}"
 
 
 @dataclass(frozen=True)
@@ -88,19 +109,32 @@ class FailsafeReport:
     def summary(self) -> str:
         """Human-readable, one line per finding."""
         lines = [f"{self.autopilot} failsafe configuration:"]
-        lines += [f"  [{f.level}] {f.param} = {f.value}: {f.text}" for f in self.findings]
+        lines += [f"  [{f.level}] {f.line()}" for f in self.findings]
         return "\n".join(lines)
 
-    def enforce(self, override: bool = False) -> None:
-        """Raise ``FailsafeConfigError`` if anything is refused and not overridden."""
-        if self.refused and not override:
-            raise FailsafeConfigError(
-                self.summary() + "\nrefusing to take control (set the parameters, or override explicitly)"
-            )
+    def enforce(self, override: bool | Collection[str] = ()) -> list[Finding]:
+        """Raise ``FailsafeConfigError`` naming every refused finding whose parameter is not in ``override``
+        (``True`` overrides all: for tools and tests that fly on purpose). Returns the overridden ones."""
+        overridden = [f for f in self.refused if override is True or (override and f.param in override)]
+        blocking = [f for f in self.refused if f not in overridden]
+        if blocking:
+            raise FailsafeConfigError(self.autopilot, blocking, self.summary())
+        return overridden
+
+
+def _value_text(v: float | None) -> str:
+    if v is None:
+        return "unreadable"
+    if isinstance(v, int) or (math.isfinite(v) and float(v).is_integer()):
+        return str(int(v))
+    return f"{v:g}"
 
 
 def _int(v: float | None) -> int | None:
-    return None if v is None else round(v)
+    """An integer parameter's value; None if unread or not an integer (it then matches no known action)."""
+    if v is None or not math.isfinite(v) or not float(v).is_integer():
+        return None
+    return int(v)
 
 
 def check_px4(params: Mapping[str, float | None]) -> FailsafeReport:
@@ -130,35 +164,38 @@ def check_px4(params: Mapping[str, float | None]) -> FailsafeReport:
                 "refuse",
                 "COM_OBL_RC_ACT",
                 params.get("COM_OBL_RC_ACT"),
-                "unknown offboard-loss action: cannot say what the vehicle will do",
+                "not an offboard-loss action PX4 defines (0-7): cannot say what the vehicle will do"
+                if params.get("COM_OBL_RC_ACT") is not None
+                else "not readable: cannot say what the vehicle will do when the companion dies",
             )
         )
     else:
-        # motors off when the companion dies (6, 7) is refused; 5 (Hold) is what we ask for
-        level: Level = "ok" if act in (3, 4, 5) else "refuse" if act in (6, 7) else "warn"
+        # 5 (Hold) is what we ask for
+        level: Level = "ok" if act in (3, 4, 5) else "refuse" if act in PX4_OBL_REFUSED else "warn"
         advice = "" if act in (3, 4, 5) else " (set COM_OBL_RC_ACT = 5: Hold)"
         out.append(
             Finding(
                 level,
                 "COM_OBL_RC_ACT",
-                float(act),
+                act,
                 f"on offboard loss the vehicle will {PX4_OBL_ACTIONS[act]}{advice}",
             )
         )
     gf = _int(params.get("GF_ACTION"))
     hor, ver = params.get("GF_MAX_HOR_DIST"), params.get("GF_MAX_VER_DIST")
     if gf is None:
-        out.append(Finding("warn", "GF_ACTION", None, "geofence action not readable"))
+        out.append(Finding("warn", "GF_ACTION", params.get("GF_ACTION"), "geofence action not readable or unknown"))
     else:
         fenced = bool((hor or 0) > 0 or (ver or 0) > 0)
-        level = "ok" if gf in (2, 3, 5) and fenced else "warn"
+        level = "refuse" if gf in PX4_GF_REFUSED else "ok" if gf in (2, 3, 5) and fenced else "warn"
         limits = f"horizontal {hor or 0:g} m, vertical {ver or 0:g} m (0 = no limit)"
+        advice = " (set GF_ACTION = 2: Hold, 3: Return or 5: Land)" if level == "refuse" else ""
         out.append(
             Finding(
                 level,
                 "GF_ACTION",
-                float(gf),
-                f"on a geofence breach: {PX4_GF_ACTIONS.get(gf, 'unknown')}; {limits}",
+                gf,
+                f"on a geofence breach: {PX4_GF_ACTIONS.get(gf, 'unknown')}; {limits}{advice}",
             )
         )
     return FailsafeReport("PX4", out)
@@ -211,7 +248,7 @@ def check_ardupilot(params: Mapping[str, float | None]) -> FailsafeReport:
     else:
         t = f" after {fs_t:g} s" if fs_t is not None else ""
         out.append(
-            Finding("ok", "FS_GCS_ENABLE", float(fs), f"on ground-station loss{t}: {AP_FS_GCS.get(fs, 'unknown')}")
+            Finding("ok", "FS_GCS_ENABLE", fs, f"on ground-station loss{t}: {AP_FS_GCS.get(fs, 'unknown')}")
         )
     fe, fa = _int(params.get("FENCE_ENABLE")), _int(params.get("FENCE_ACTION"))
     if not fe:
@@ -222,7 +259,7 @@ def check_ardupilot(params: Mapping[str, float | None]) -> FailsafeReport:
             Finding(
                 level,
                 "FENCE_ACTION",
-                None if fa is None else float(fa),
+                fa,
                 f"on a fence breach: {AP_FENCE_ACTIONS.get(fa, 'unknown') if fa is not None else 'unknown'}",
             )
         )

@@ -46,7 +46,7 @@ import os
 import select
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -57,6 +57,13 @@ from companion.vehicle.connection import ConnectionSpec, parse_connection_string
 from companion.vehicle.errors import CommandError, ControlError, VehicleLinkError
 from companion.vehicle.failsafe import FailsafeReport
 from companion.vehicle.frames import GeodeticOrigin
+from companion.vehicle.params import (
+    ParamEncoding,
+    ParamEncodingError,
+    decode_param_value,
+    encoding_for_autopilot,
+    encoding_from_capabilities,
+)
 from companion.vehicle.setpoints import SetpointStreamer
 from companion.vehicle.signing import TimestampStore, load_signing_key
 from companion.vehicle.state import LinkHealth, LossMeter, RateMeter, StateTracker, VehicleState
@@ -172,6 +179,7 @@ class VehicleLink:
         self.position_updates = 0  # GLOBAL_POSITION_INT messages from our autopilot (a new fix for a tick)
         self.receive_stamps = False  # datagrams carry the kernel's arrival time (UDP on Linux; rx_stamps)
         self._rx_realtime_s: float | None = None  # arrival (CLOCK_REALTIME) of the datagram read last
+        self._param_encoding: ParamEncoding | None = None
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
@@ -431,8 +439,35 @@ class VehicleLink:
             except (VehicleLinkError, AttributeError) as exc:  # CommandError, or the link closed meanwhile
                 log.warning("stream %s at %g Hz not set: %s", name, hz, exc)
 
+    def param_encoding(self, timeout_s: float = 1.0) -> ParamEncoding:
+        """How this autopilot puts integers in PARAM_VALUE (``companion.vehicle.params``), found once.
+
+        AUTOPILOT_VERSION's capabilities decide (asked for with MAV_CMD_REQUEST_MESSAGE); if it never comes,
+        or declares neither encoding, HEARTBEAT.autopilot does (PX4 bytewise, ArduPilot C cast). Never the
+        float's value. Raises ``VehicleLinkError`` if neither tells."""
+        if self._param_encoding is not None:
+            return self._param_encoding
+        encoding: ParamEncoding | None = None
+        try:
+            version = self.request_message("AUTOPILOT_VERSION", timeout_s=timeout_s)
+            encoding = encoding_from_capabilities(int(version.capabilities))
+            source = f"AUTOPILOT_VERSION capabilities {int(version.capabilities):#x}"
+        except VehicleLinkError as exc:
+            source = f"no AUTOPILOT_VERSION ({exc})"
+        if encoding is None:
+            ap = self._ap()
+            encoding = encoding_for_autopilot(ap.mav_autopilot)
+            if encoding is None:
+                raise VehicleLinkError(f"{source}, and {ap.name} has no known parameter encoding")
+            source += f"; {ap.name}'s own, by HEARTBEAT.autopilot"
+        log.info("parameter encoding: %s (%s)", encoding.value, source)
+        self._param_encoding = encoding
+        return encoding
+
     def read_params(self, names: Iterable[str], tries: int = 3, timeout_s: float = 0.5) -> dict[str, float | None]:
-        """PARAM_REQUEST_READ each name; None for those the vehicle never answered."""
+        """PARAM_REQUEST_READ each name; values as the autopilot holds them (``int`` for an integer type,
+        decoded by ``param_encoding()``), None for those the vehicle never answered or sent undecodable."""
+        encoding = self.param_encoding()
         out: dict[str, float | None] = {}
         target = self._target()
         for name in names:
@@ -452,7 +487,11 @@ class VehicleLink:
                         -1,
                     )
                     if w.event.wait(timeout_s):
-                        out[name] = float(w.message.param_value)
+                        m = w.message
+                        try:
+                            out[name] = decode_param_value(name, float(m.param_value), int(m.param_type), encoding)
+                        except ParamEncodingError as exc:
+                            log.warning("parameter not read: %s", exc)
                         break
             finally:
                 self.waiters.unregister(w)
@@ -464,13 +503,15 @@ class VehicleLink:
             raise VehicleLinkError("no autopilot detected yet")
         return self.autopilot
 
-    def check_failsafe(self, override: bool = False) -> FailsafeReport:
-        """Read the failsafe parameters and judge them; raises ``FailsafeConfigError`` unless overridden."""
+    def check_failsafe(self, override: bool | Collection[str] = ()) -> FailsafeReport:
+        """Read the failsafe parameters and judge them; raises ``FailsafeConfigError`` naming every refused
+        parameter not in ``override`` (names; ``True``: all, for tools and tests)."""
         ap = self._ap()
         # many tries: on a lossy link an unanswered read would refuse the flight (10 × 0.5 s at most)
         report = ap.check_failsafe(self.read_params(ap.failsafe_params, tries=10))
         log.info("%s", report.summary())
-        report.enforce(override)
+        for f in report.enforce(override):
+            log.warning("failsafe check overridden: %s", f.line(), extra={"event": "failsafe_override"})
         return report
 
     @property

@@ -40,6 +40,9 @@ def test_good_config_loads_with_units() -> None:
         ({"mesh": {"mode": "telepathy"}}, "mesh.mode"),
         ({"mesh": {"bogus": 1}}, "mesh.bogus"),
         ({"camera": {"sensor_length_mm": 3.0}}, "camera.pixels_length"),
+        ({"vehicle": {"failsafe_override": True}}, "vehicle.failsafe_override"),  # must name what it overrides
+        ({"vehicle": {"failsafe_override": "COM_OBL_RC_ACT"}}, "vehicle.failsafe_override"),
+        ({"vehicle": {"failsafe_override": ["COM_OBL_RC_ACT", "COM_OBL_ACT"]}}, "vehicle.failsafe_override"),
     ],
 )
 def test_bad_values_are_refused_naming_the_key(change: dict, key: str) -> None:
@@ -47,6 +50,17 @@ def test_bad_values_are_refused_naming_the_key(change: dict, key: str) -> None:
         parse_config(good_config(**change), "d.toml")
     assert err.value.key == key, str(err.value)
     assert str(err.value).startswith(f"d.toml: {key}")
+
+
+def test_failsafe_override_names_the_parameters_it_overrides() -> None:
+    assert parse_config(good_config(), "d.toml").vehicle.failsafe_override == ()
+    assert parse_config(good_config(vehicle={"failsafe_override": False}), "d.toml").vehicle.failsafe_override == ()
+    c = parse_config(good_config(vehicle={"failsafe_override": ["GF_ACTION", "COM_OBL_RC_ACT"]}), "d.toml")
+    assert c.vehicle.failsafe_override == ("GF_ACTION", "COM_OBL_RC_ACT")
+    with pytest.raises(ConfigError, match=r"vehicle\.failsafe_override: must list the parameters .*COM_OBL_RC_ACT"):
+        parse_config(good_config(vehicle={"failsafe_override": True}), "d.toml")
+    with pytest.raises(ConfigError, match=r"'COM_OBL_ACT' is not a checked parameter"):
+        parse_config(good_config(vehicle={"failsafe_override": ["COM_OBL_ACT"]}), "d.toml")
 
 
 def test_missing_tables_and_unknown_tables_are_refused() -> None:

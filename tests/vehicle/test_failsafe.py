@@ -54,3 +54,49 @@ def test_ardupilot_checks() -> None:
     r = check_ardupilot({**AP_DEFAULTS, "FS_GCS_ENABLE": 0.0, "FENCE_ENABLE": 0.0})
     assert {f.param for f in r.warnings} == {"FS_GCS_ENABLE", "FENCE_ENABLE"} and not r.refused
     assert check_ardupilot({}).refused
+
+
+@pytest.mark.parametrize(("value", "what"), [(6, "Terminate"), (7, "Disarm")])
+def test_px4_motors_off_on_offboard_loss_is_refused_naming_value(value: int, what: str) -> None:
+    r = check_px4({**PX4_DEFAULTS, "COM_OBL_RC_ACT": value})
+    assert [(f.param, f.value) for f in r.refused] == [("COM_OBL_RC_ACT", value)]
+    with pytest.raises(FailsafeConfigError, match=rf"COM_OBL_RC_ACT = {value}: .*{what}"):
+        r.enforce()
+
+
+def test_px4_unknown_offboard_loss_action_is_refused_as_unknown() -> None:
+    r = check_px4({**PX4_DEFAULTS, "COM_OBL_RC_ACT": 1084227584})
+    [f] = r.refused
+    assert f.value == 1084227584 and "not an offboard-loss action" in f.text
+    assert "not readable" in check_px4({**PX4_DEFAULTS, "COM_OBL_RC_ACT": None}).refused[0].text
+
+
+def test_px4_geofence_terminate_is_refused_other_actions_are_not() -> None:
+    r = check_px4({**PX4_DEFAULTS, "GF_ACTION": 4})
+    assert [(f.param, f.value) for f in r.refused] == [("GF_ACTION", 4)]
+    assert "Terminate" in r.refused[0].text
+    for ok in (2, 3, 5):
+        assert not check_px4({**PX4_DEFAULTS, "GF_ACTION": ok}).refused
+    assert not check_px4({**PX4_DEFAULTS, "GF_ACTION": 1}).refused  # a warning only: warned
+    assert [f.param for f in check_px4({**PX4_DEFAULTS, "GF_ACTION": 1}).warnings] == ["GF_ACTION"]
+
+
+def test_refusal_names_every_refused_parameter_and_override_must_name_each() -> None:
+    r = check_px4({**PX4_DEFAULTS, "COM_OBL_RC_ACT": 7, "GF_ACTION": 4, "COM_OF_LOSS_T": 30.0})
+    with pytest.raises(FailsafeConfigError) as err:
+        r.enforce()
+    assert [f.param for f in err.value.refused] == ["COM_OF_LOSS_T", "COM_OBL_RC_ACT", "GF_ACTION"]
+    for part in ("COM_OF_LOSS_T = 30", "COM_OBL_RC_ACT = 7", "GF_ACTION = 4"):
+        assert part in str(err.value) and part in err.value.reason
+    # overriding one leaves the others refused
+    with pytest.raises(FailsafeConfigError) as err:
+        r.enforce(override=("GF_ACTION",))
+    assert [f.param for f in err.value.refused] == ["COM_OF_LOSS_T", "COM_OBL_RC_ACT"]
+    overridden = r.enforce(override=("GF_ACTION", "COM_OBL_RC_ACT", "COM_OF_LOSS_T"))
+    assert [f.param for f in overridden] == ["COM_OF_LOSS_T", "COM_OBL_RC_ACT", "GF_ACTION"]
+
+
+def test_values_are_shown_as_read() -> None:
+    r = check_px4({**PX4_DEFAULTS, "COM_OF_LOSS_T": 1.5, "COM_OBL_RC_ACT": 5})
+    text = r.summary()
+    assert "COM_OF_LOSS_T = 1.5:" in text and "COM_OBL_RC_ACT = 5:" in text and "5.0" not in text

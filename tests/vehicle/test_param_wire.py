@@ -31,10 +31,9 @@ def _names_value(message: str, name: str, value: int) -> bool:
 
 
 def _params(**values: float) -> list[str]:
-    return [arg for name, v in values.items() for arg in ("--param", f"{name}={v:g}")]
+    return [arg for name, v in values.items() for arg in ("--param", f"{name}={v!r}")]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 18: PX4 integer parameters are taken as the float on the wire")
 @pytest.mark.timeout(60)
 def test_px4_integer_parameters_are_read_as_the_vehicle_holds_them() -> None:
     """Bytewise int32s decode to the integers themselves, floats stay floats."""
@@ -57,7 +56,6 @@ def test_ardupilot_integer_parameters_are_read_as_the_vehicle_holds_them() -> No
     assert got == {"FS_GCS_ENABLE": 5, "FENCE_ENABLE": 1, "FENCE_ACTION": 4, "LAND_SPEED": 75, "RTL_ALT": 2500}
 
 
-@pytest.mark.xfail(strict=True, reason="issue 18: PX4 integer parameters are taken as the float on the wire")
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize(
     ("name", "value"),
@@ -78,7 +76,6 @@ def test_px4_dangerous_failsafe_values_are_refused_by_name_and_value(name: str, 
     assert _names_value(str(err.value), name, value), str(err.value)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 18: PX4 integer parameters are taken as the float on the wire")
 @pytest.mark.timeout(60)
 def test_px4_refusal_lists_every_refused_parameter() -> None:
     with run_sitl("px4", *_params(COM_OBL_RC_ACT=7, GF_ACTION=4, GF_MAX_HOR_DIST=500)) as sitl, \
@@ -89,7 +86,6 @@ def test_px4_refusal_lists_every_refused_parameter() -> None:
     assert _names_value(message, "GF_ACTION", 4), message
 
 
-@pytest.mark.xfail(strict=True, reason="issue 18: PX4 integer parameters are taken as the float on the wire")
 @pytest.mark.timeout(60)
 def test_px4_safe_configuration_is_accepted_with_the_values_read() -> None:
     """Hold on offboard loss and Return on a fence breach: nothing refused, nothing warned about them."""
