@@ -1,8 +1,8 @@
 """The flight-record format: JSON lines, one object per line, each with a ``type``.
 
 ``header`` (first line): ``version`` (1), ``drone_id``, ``swarm``, ``origin`` [lat, lon, alt], ``free``,
-``camera`` {sensor_length_mm, sensor_width_mm, pixels_length, pixels_width}, ``limits`` {...}, ``rate_hz``,
-``time_scale``, ``started_unix_s``.
+``camera`` {sensor_length_mm, sensor_width_mm, pixels_length, pixels_width}, ``limits`` {...}, ``geofence``
+[[x, y], ...], ``avoidance`` {r, R, distance} or None, ``rate_hz``, ``time_scale``, ``started_unix_s``.
 
 ``map`` (whenever an operator map is adopted): ``t`` (s since start, simulated), ``version`` [epoch,
 counter], ``region`` [[x, y], ...] (as published), ``density`` (the density-file dict), ``baseline``,
@@ -11,14 +11,18 @@ counter], ``region`` [[x, y], ...] (as published), ``density`` (the density-file
 ``tick`` (every control tick while the controller runs): ``t``, ``state`` (``flight state name``), ``own``
 [x, y, z, yaw, pan, tilt, focal] (read-back; m, rad, mm), ``vel`` [vx, vy, vz] (read-back, m/s),
 ``cmd`` [vx, vy, vz, yaw_rate, pan_rate, tilt_rate, focal_rate] (m/s, rad/s, mm/s), ``targets``
-[pan, tilt, focal], ``neighbours`` [[id, age_s], ...] (those the controller used), ``cost_share``,
-``grad_norm``, ``limits`` [names of active limits], ``setpoint_gap_s`` (largest stream gap so far,
-simulated s), ``dt`` (s).
+[pan, tilt, focal], ``neighbours`` [[id, age_s], ...] (those the controller used), ``coverage`` [ids of
+those whose footprints counted], ``cost_share``, ``grad_norm``, ``limits`` [names of active limits],
+``position_scale``, ``setpoint_gap_s`` (largest stream gap so far, simulated s), ``telemetry_to_setpoint_ms``
+(real ms, None without receive stamps), ``dt`` (s).
 
 ``event``: ``t``, ``event`` (name), ``detail`` (str): state changes, refused maps, take-overs.
 
 ``stats`` (once a simulated second, with the status): ``t``, ``drops`` {reason: count} (mesh messages
-dropped so far, docs/mesh.md), ``ticks`` and ``overruns`` of the control loop so far, ``setpoint_gap_s``.
+dropped so far, docs/mesh.md), ``ticks`` and ``overruns`` of the control loop so far, ``setpoint_gap_s``,
+``tick_rate_target_hz``, ``cpu_wait_share``, ``machine_cpu_busy``, ``command_resends``,
+``link_loss_fraction``, ``states_superseded``, ``states_far_deferred``, ``phase_error_ms`` (each described in
+docs/sim.md, "Flight records").
 """
 
 from __future__ import annotations
