@@ -15,7 +15,7 @@ Public API (stable; see docs/mesh.md for the wire protocol):
 * ``python -m mesh.router --listen tcp/127.0.0.1:7447``     — a Zenoh router in a Python process
 * ``python -m mesh.signing keygen --out operator``          — the operator's Ed25519 key pair
 
-mesh imports nothing else of ours (docs/architecture.md, "Layers").
+mesh imports nothing else of ours (docs/architecture.md, "Layer rules").
 """
 
 from __future__ import annotations
