@@ -15,7 +15,7 @@ from typing import Any
 
 from companion.sim.procs import free_udp_block
 
-__all__ = ["SPEED", "free_tcp_port", "free_udp_block", "run_sim"]
+__all__ = ["SPEED", "free_tcp_port", "free_udp_block", "run_sim", "run_sim_process"]
 
 #: the whole stack honours --speed; 2 keeps CI time down and real time within the machine's reach
 SPEED = 2.0
@@ -30,6 +30,15 @@ def free_tcp_port() -> int:
 def run_sim(scenario: str, run_dir: Path, *extra: str, duration_s: float = 150.0, timeout_s: float = 170.0,
             speed: float = SPEED, n: int = 4) -> dict[str, Any]:
     """``ptzcov sim SCENARIO --json`` on free ports; returns the summary (fails the test on a non-zero exit)."""
+    returncode, out, err = run_sim_process(scenario, run_dir, *extra, duration_s=duration_s, timeout_s=timeout_s,
+                                           speed=speed, n=n)
+    assert returncode == 0, f"ptzcov sim failed ({returncode}): {err[-3000:]}"
+    return dict(json.loads(out))
+
+
+def run_sim_process(scenario: str, run_dir: Path, *extra: str, duration_s: float = 150.0,
+                    timeout_s: float = 170.0, speed: float = SPEED, n: int = 4) -> tuple[int, str, str]:
+    """``ptzcov sim SCENARIO --json`` on free ports: its exit status, stdout and stderr."""
     base, local = free_udp_block(n), free_udp_block(n)
     argv = [sys.executable, "-m", "companion.cli", "sim", scenario, "--json", "--speed", f"{speed:g}",
             "--base-port", str(base), "--local-port-base", str(local), "--gcs-port", "0",
@@ -53,5 +62,4 @@ def run_sim(scenario: str, run_dir: Path, *extra: str, duration_s: float = 150.0
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 0, f"ptzcov sim failed ({proc.returncode}): {err[-3000:]}"
-    return dict(json.loads(out))
+    return proc.returncode, out, err
