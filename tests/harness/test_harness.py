@@ -57,5 +57,5 @@ def test_wait_until_returns_the_value_or_names_what_it_awaited() -> None:
         wait_until(lambda: 0, 0.1, message="the answer")
     with pytest.raises(AssertionError, match=r"waiting for lambda: \[\] \(last value \[\]\)"):
         wait_until(lambda: [], 0.05)
-    with pytest.raises(AssertionError, match="state 3"):
+    with pytest.raises(AssertionError, match=r"waiting for lambda: None: state 3 \(last value None\)"):
         wait_until(lambda: None, 0.05, message=lambda: f"state {1 + 2}")

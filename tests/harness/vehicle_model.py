@@ -2,11 +2,14 @@
 
 ``start_vehicle_model`` starts it and waits for its READY line; the ``vehicle_model`` fixture (one
 vehicle model per test, parametrisable indirectly with a dict of ``start_vehicle_model``'s keywords) and
-the ``vehicle_models`` factory fixture (any number per test) stop every one by pid when the test ends.
+the ``vehicle_models`` factory fixture (any number per test) stop every one by pid when the test ends;
+``with start_vehicle_model(...) as vm:`` does the same in a test's body, and ``open_link`` opens the
+vehicle link to it.
 Every UDP port comes from ``companion.sim.procs.free_udp_block`` (never one handed out twice)."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,6 +68,32 @@ class VehicleModel:
 
     def stop(self, grace_s: float = 5.0) -> int | None:
         return self.child.stop(grace_s)
+
+    def __enter__(self) -> VehicleModel:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def link_config(self, i: int = 0, **kw: Any) -> Any:
+        """A ``companion.vehicle.LinkConfig`` for vehicle ``i`` (origin: the model's default home)."""
+        from companion.vehicle import GeodeticOrigin, LinkConfig
+
+        return LinkConfig(self.connection(i), GeodeticOrigin(*HOME), **kw)
+
+
+@contextlib.contextmanager
+def open_link(vm: VehicleModel, i: int = 0, **kw: Any) -> Iterator[Any]:
+    """A ``companion.vehicle.VehicleLink`` to vehicle ``i`` (``LinkConfig`` keywords ``kw``), opened and
+    closed on the way out."""
+    from companion.vehicle import VehicleLink
+
+    link = VehicleLink(vm.link_config(i, **kw))
+    try:
+        link.open(timeout_s=10.0)
+        yield link
+    finally:
+        link.close()
 
 
 def start_vehicle_model(autopilot: str = "px4", instances: int = 1, params: Mapping[str, object] | None = None,

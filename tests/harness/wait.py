@@ -45,8 +45,9 @@ def _expression(text: str) -> str:
 def wait_until(predicate: Callable[[], T], timeout_s: float, interval_s: float = 0.05,
                message: str | Callable[[], object] | None = None) -> T:
     """Poll ``predicate()`` every ``interval_s`` until it returns something truthy, and return that; after
-    ``timeout_s`` (wall clock) raise an ``AssertionError`` naming what was awaited (``message``, or a
-    callable giving it at the time of failure, else the predicate's source) and its last value."""
+    ``timeout_s`` (wall clock) raise an ``AssertionError`` naming what was awaited and the predicate's last
+    value. What was awaited: ``message`` if a string, else the predicate's source (a lambda's) followed
+    by what ``message()`` says at the time of the failure (details: a log tail, a counter)."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = predicate()
@@ -55,6 +56,7 @@ def wait_until(predicate: Callable[[], T], timeout_s: float, interval_s: float =
         if time.monotonic() >= deadline:
             break
         time.sleep(max(0.0, min(interval_s, deadline - time.monotonic())))
-    what = message() if callable(message) else message
-    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what or describe(predicate)} "
-                         f"(last value {value!r})")
+    what = message if isinstance(message, str) else describe(predicate)
+    if callable(message):
+        what = f"{what}: {message()}"
+    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what} (last value {value!r})")

@@ -16,9 +16,8 @@ from companion.vehicle import GimbalError, VehicleLink
 from gimbal.camera import CameraClient
 from gimbal.manager import GimbalManagerClient
 from gimbal.mapping import quat_to_matrix
-from tests.vehicle.sitl_fixture import open_link, run_sitl, wait_until
+from tests.harness import open_link, start_vehicle_model, wait_until
 
-pytestmark = pytest.mark.integration
 ALTITUDE_M = 40.0
 
 
@@ -48,7 +47,7 @@ class FovWatch:
         self.event.set()
 
     def fresh(self, after_s: float, timeout_s: float = 3.0) -> Any:
-        assert wait_until(lambda: self.t > after_s, timeout_s), "no CAMERA_FOV_STATUS"
+        wait_until(lambda: self.t > after_s, timeout_s, message="no CAMERA_FOV_STATUS")
         return self.msg
 
 
@@ -63,7 +62,7 @@ def turn_to(link: VehicleLink, heading_rad: float, timeout_s: float = 15.0) -> N
         link.set_velocity(0.0, 0.0, 0.0, max(-0.8, min(0.8, 1.5 * err)))
         time.sleep(0.05)
     link.set_velocity(0.0, 0.0, 0.0, 0.0)
-    assert wait_until(lambda: abs(link.state().yaw_rate_rad_s or 0.0) < 0.005, 3.0)
+    wait_until(lambda: abs(link.state().yaw_rate_rad_s or 0.0) < 0.005, 3.0)
 
 
 def check_pointing(
@@ -91,7 +90,7 @@ def test_pointing_matches_vehicle_fov_status(autopilot: str) -> None:
     else:  # ArduPilot: pitch/yaw only (roll forced 0), pitch −90..25° -> pan 0..85°, tilt 0
         combos = [(0, 0), (20, 0), (45, 0), (-20, 0), (30, 30)]
         headings = [0.0, -120.0]
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link:
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link:
         g = GimbalManagerClient(link)
         cam = CameraClient(link)
         spec = cam.discover()
@@ -121,19 +120,19 @@ def test_pointing_matches_vehicle_fov_status(autopilot: str) -> None:
 def test_arbitration_another_component_takes_the_gimbal() -> None:
     from pymavlink import mavutil
 
-    with run_sitl("px4") as sitl, open_link(sitl) as link:
+    with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
         g = GimbalManagerClient(link)
         lost: list[tuple[int, int]] = []
         g.on_control_lost.append(lost.append)
         g.take_control()
         g.set_target(0.2, 0.0)
-        assert wait_until(lambda: g.setpoints_sent > 5, 3.0)
+        wait_until(lambda: g.setpoints_sent > 5, 3.0)
         other = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{sitl.vehicle_port}", source_system=255, source_component=190
         )
         try:
             other.mav.command_long_send(1, 1, 1001, 0, -2, -2, -1, -1, 0, 0, 0)  # "me" as primary
-            assert wait_until(lambda: not g.in_control, 3.0)
+            wait_until(lambda: not g.in_control, 3.0)
         finally:
             other.close()
         assert g.lost_to == (255, 190) and lost == [(255, 190)]
@@ -149,16 +148,16 @@ def test_arbitration_another_component_takes_the_gimbal() -> None:
 @pytest.mark.parametrize("range_only", [False, True])
 def test_zoom_by_focal_length_and_range_fallback(range_only: bool) -> None:
     extra = ["--focal-range", "2,50"] + (["--camera-range-zoom-only"] if range_only else [])
-    with run_sitl("px4", *extra) as sitl, open_link(sitl) as link:
+    with start_vehicle_model("px4", extra=extra) as sitl, open_link(sitl) as link:
         cam = CameraClient(link, focal_range_mm=(2.0, 50.0))
         cam.discover()
         assert cam.focal_mm == pytest.approx(8.0)
         assert cam.set_focal(20.0)
         assert cam.use_range_zoom == range_only
-        assert wait_until(lambda: cam.focal_mm is not None and abs(cam.focal_mm - 20.0) < 0.05, 5.0)
+        wait_until(lambda: cam.focal_mm is not None and abs(cam.focal_mm - 20.0) < 0.05, 5.0)
         n = cam.zoom_commands_sent
         assert not cam.set_focal(20.03)  # too small a change: nothing sent
         assert cam.set_focal(60.0)  # clamped to the range
         assert cam.zoom_commands_sent == n + 1 and cam.last_sent_mm == 50.0
-        assert wait_until(lambda: cam.focal_mm is not None and abs(cam.focal_mm - 50.0) < 0.05, 5.0)
+        wait_until(lambda: cam.focal_mm is not None and abs(cam.focal_mm - 50.0) < 0.05, 5.0)
         cam.close()

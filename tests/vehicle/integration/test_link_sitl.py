@@ -10,21 +10,19 @@ import pytest
 
 from companion.vehicle import CommandError, ControlError, FailsafeConfigError, Px4Autopilot
 from sitl_mock.control import ControlClient
+from tests.harness import open_link, start_vehicle_model, wait_until
 
-from .sitl_fixture import open_link, run_sitl, wait_until
-
-pytestmark = pytest.mark.integration
 FLAVOURS = ["px4", "ardupilot"]
 
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_connect_state_failsafe_and_commands(autopilot: str) -> None:
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
         assert link.autopilot is not None
         assert link.autopilot.name == ("PX4" if autopilot == "px4" else "ArduPilot")
         assert link.target_system == 1
-        assert wait_until(lambda: link.state().has_position and link.state().gps_fix_type >= 3, 5.0)
+        wait_until(lambda: link.state().has_position and link.state().gps_fix_type >= 3, 5.0)
         s = link.state()
         assert s.x_m is not None and s.y_m is not None and s.z_m is not None
         assert abs(s.x_m) < 0.5 and abs(s.y_m) < 0.5 and abs(s.z_m) < 0.5  # spawned at the origin
@@ -50,8 +48,8 @@ def test_connect_state_failsafe_and_commands(autopilot: str) -> None:
 def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> None:
     """LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED are streamed by default and read by nothing: the
     link turns them off at start-up, so they are neither sent nor dropped unparsed on arrival."""
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link:
-        assert wait_until(lambda: link.state().has_position, 5.0)
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link:
+        wait_until(lambda: link.state().has_position, 5.0)
         time.sleep(0.5)  # what was in flight before the vehicle took the request
         dropped = link.dropped
         time.sleep(1.5)
@@ -69,7 +67,7 @@ def test_a_commands_answer_is_read_at_once_though_the_reader_stays_away_for_a_sl
     """A companion slowed to 2 Hz drains its socket every 0.5 s and keeps the reader thread away for 0.75 s.
     An ACK left that long in the socket would time out every try (0.5 s apart): while a command waits, the
     reader reads within ANSWER_POLL_S, so no command is sent twice."""
-    with run_sitl("px4") as sitl, open_link(sitl) as link:
+    with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
         link.set_poll_interval(3.0)  # nobody drains: the reader reads, then stays away 3 s
         time.sleep(0.5)
         for _ in range(5):
@@ -82,13 +80,13 @@ def test_a_commands_answer_is_read_at_once_though_the_reader_stays_away_for_a_sl
 def test_a_lossy_link_is_measured_from_sequence_gaps() -> None:
     """The vehicle model drops 20 % of frames each way: the link measures it from the sequence gaps (the
     companion then streams setpoints redundantly, ``app.redundant_setpoints``); a clean link measures 0."""
-    with run_sitl("px4", "--loss", "20") as sitl, open_link(sitl) as link:
+    with start_vehicle_model("px4", extra=["--loss", "20"]) as sitl, open_link(sitl) as link:
         for _ in range(40):  # 4 s of a 10 Hz tick draining the socket
             link.drain()
             time.sleep(0.1)
         assert 0.1 <= link.health().loss_fraction <= 0.3, link.health().loss_fraction
         assert link.lossy
-    with run_sitl("px4") as sitl, open_link(sitl) as link:
+    with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
         for _ in range(30):
             link.drain()
             time.sleep(0.1)
@@ -98,7 +96,7 @@ def test_a_lossy_link_is_measured_from_sequence_gaps() -> None:
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_offboard_tracking_slow_controller_and_pilot_takeover(autopilot: str) -> None:
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
         link.check_failsafe(override=True)
         lost: list[str] = []
         link.on_control_lost.append(lost.append)
@@ -125,9 +123,9 @@ def test_offboard_tracking_slow_controller_and_pilot_takeover(autopilot: str) ->
         assert abs(s.vy_m_s or 0.0) < 0.3 and link.autopilot.in_our_mode(s)
         # pilot takeover: stop commanding, report, never switch back
         ctl.pilot_mode(0, "POSCTL" if autopilot == "px4" else "LOITER")
-        assert wait_until(lambda: not link.in_control, 3.0)
+        wait_until(lambda: not link.in_control, 3.0)
         assert wait_until(lambda: bool(lost), 1.0) and link.takeover == lost[0]
-        assert wait_until(lambda: not link.streamer.running, 1.0)
+        wait_until(lambda: not link.streamer.running, 1.0)
         sent1 = link.streamer.sent
         link.set_velocity(3.0, 0.0, 0.0, 0.0)
         time.sleep(1.5)
@@ -140,14 +138,14 @@ def test_offboard_tracking_slow_controller_and_pilot_takeover(autopilot: str) ->
         assert link.in_control
         link.land()
         assert not link.in_control
-        assert wait_until(lambda: link.state().landed_state in ("LANDING", "ON_GROUND"), 3.0)
+        wait_until(lambda: link.state().landed_state in ("LANDING", "ON_GROUND"), 3.0)
         assert link.takeover is None  # our own mode change is not a takeover
 
 
 @pytest.mark.timeout(60)
 def test_px4_offboard_needs_our_setpoint_stream() -> None:
     """Asking PX4 for OFFBOARD without streaming is refused; take_control (which streams first) works."""
-    with run_sitl("px4") as sitl, open_link(sitl) as link:
+    with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
         assert isinstance(link.autopilot, Px4Autopilot)
         with pytest.raises(CommandError):
             link.autopilot.set_mode(link, "OFFBOARD")
@@ -160,14 +158,14 @@ def test_px4_offboard_needs_our_setpoint_stream() -> None:
 @pytest.mark.timeout(60)
 def test_link_blackout_and_reconnection() -> None:
     with (
-        run_sitl("px4") as sitl,
+        start_vehicle_model("px4") as sitl,
         open_link(sitl, heartbeat_timeout_s=1.5) as link,
         ControlClient(sitl.control_port) as ctl,
     ):
-        assert wait_until(lambda: link.health().connected, 3.0)
+        wait_until(lambda: link.health().connected, 3.0)
         ctl.set_fault(0, blackout_s=4.0)
-        assert wait_until(lambda: not link.health().connected, 4.0)
-        assert wait_until(lambda: link.health().connected, 8.0)
+        wait_until(lambda: not link.health().connected, 4.0)
+        wait_until(lambda: link.health().connected, 8.0)
         assert link.health().reconnects == 1
         link.set_message_interval("ATTITUDE", 10.0)  # commands work again
 
@@ -177,7 +175,7 @@ def test_signing_on_and_unsigned_sender_rejected(tmp_path: Path) -> None:
     key = tmp_path / "swarm.key"
     key.write_text(bytes(range(1, 33)).hex() + "\n")
     key.chmod(0o600)
-    with run_sitl("ardupilot", "--signing-key", str(key)) as sitl:
+    with start_vehicle_model("ardupilot", extra=["--signing-key", str(key)]) as sitl:
         with open_link(sitl, signing_key_path=str(key)) as link:
             link.set_message_interval("ATTITUDE", 10.0)  # signed command: acknowledged
             assert link.read_params(["GUID_TIMEOUT"])["GUID_TIMEOUT"] == 3.0
@@ -197,7 +195,7 @@ def test_signing_on_and_unsigned_sender_rejected(tmp_path: Path) -> None:
 def test_takeoff_whose_ack_is_lost_goes_on_when_the_resend_is_refused(autopilot: str) -> None:
     """The first NAV_TAKEOFF is carried out and its ACK lost; the resend meets a vehicle already climbing
     and is refused. The link sees the take-off happening and goes on (it used to give up on the ground)."""
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
         link.check_failsafe(override=True)
         ctl.set_fault(0, drop_ack_for=22, drop_ack_count=1)
         link.takeoff(3.0, timeout_s=30.0)
@@ -209,7 +207,7 @@ def test_takeoff_whose_ack_is_lost_goes_on_when_the_resend_is_refused(autopilot:
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_arm_and_takeoff_whose_acks_are_all_lost_are_judged_by_the_vehicle_state(autopilot: str) -> None:
     """Every ARM and NAV_TAKEOFF ACK lost (each command carried out): the armed flag and the climb decide."""
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
         link.check_failsafe(override=True)
         ctl.set_fault(0, drop_ack_for=400, drop_ack_count=-1)
         ctl.set_fault(0, drop_ack_for=22, drop_ack_count=-1)
@@ -223,7 +221,7 @@ def test_mode_change_whose_acks_are_all_lost_is_judged_by_the_heartbeat(autopilo
     """Under 20 % loss each way, 4 tries all lose the command or its ACK 1.7 % of the time (a drone once
     stayed in the autopilot's hold after its take-off that way). The mode change was carried out; the
     HEARTBEAT shows it, and taking control goes on."""
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
         link.check_failsafe(override=True)
         link.takeoff(3.0, timeout_s=30.0)
         assert link.autopilot is not None
