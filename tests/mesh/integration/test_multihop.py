@@ -20,7 +20,8 @@ from typing import Any
 import pytest
 
 from mesh.config import MeshConfig
-from tests.mesh.helpers import DRONE_PROC, Child, children
+from tests.harness import ChildProcess, running
+from tests.mesh.helpers import DRONE_PROC
 
 LEASE_MS = 1000
 NAMES = "abcd"
@@ -43,7 +44,7 @@ def _netns_usable() -> str | None:
 
 
 _why = _netns_usable()
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(120),
+pytestmark = [pytest.mark.timeout(120),
               pytest.mark.skipif(_why is not None, reason=f"multi-hop test skipped: {_why}")]
 
 
@@ -83,12 +84,12 @@ def drone_cfg(i: int) -> MeshConfig:
 
 
 def test_line_of_four_routers(line: dict[str, str]) -> None:
-    with children() as kids:
-        procs: dict[int, Child] = {}
+    with running() as kids:
+        procs: dict[int, ChildProcess] = {}
         for i, n in enumerate(NAMES):
-            k = Child([sys.executable, str(DRONE_PROC), "--id", str(i + 1), "--config",
-                       json.dumps(drone_cfg(i).to_dict()), "--x", str(15.0 * i), "--half", "10"],
-                      prefix=["ip", "netns", "exec", line[n]])
+            k = ChildProcess(["ip", "netns", "exec", line[n], sys.executable, str(DRONE_PROC), "--id", str(i + 1),
+                              "--config", json.dumps(drone_cfg(i).to_dict()), "--x", str(15.0 * i), "--half", "10"],
+                             name=f"drone-{i + 1}")
             kids.append(k)
             procs[i + 1] = k
         # No direct route from A to D: a ping across must fail.

@@ -18,10 +18,11 @@ from mesh.messages import DensityConfig, encode
 from mesh.node import DroneMeshNode
 from mesh.operator import OperatorClient
 from mesh.signing import generate_keypair, load_private_key, sign
+from tests.harness import running, wait_until
 from tests.mesh.certs import make_ca, make_cert, openssl_available
-from tests.mesh.helpers import CAMERA, ORIGIN, children, free_port, square, start_router, wait_until
+from tests.mesh.helpers import CAMERA, ORIGIN, free_port, square, start_router
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(120),
+pytestmark = [pytest.mark.timeout(120),
               pytest.mark.skipif(not openssl_available(), reason="openssl not installed")]
 SWARM = "sec"
 
@@ -42,7 +43,7 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def router(pki: Path) -> Iterator[str]:
     ep = f"tls/127.0.0.1:{free_port()}"
-    with children() as kids:
+    with running() as kids:
         start_router(kids, ep, "--tls-ca", str(pki / "swarm-ca.pem"), "--tls-cert", str(pki / "router.pem"),
                      "--tls-key", str(pki / "router.key"), "--acl", str(pki / "acl.json"),
                      "--lease-ms", "1000")
@@ -59,8 +60,9 @@ def cfg_for(pki: Path, router: str, name: str | None, ca: str = "swarm-ca") -> M
 def joins(cfg: MeshConfig) -> bool:
     try:
         with open_session(cfg) as s:
-            return bool(wait_until(lambda: s.info.routers_zid(), 1.0))
-    except zenoh.ZError:
+            wait_until(lambda: s.info.routers_zid(), 1.0, 0.02, message="a router")
+            return True
+    except (zenoh.ZError, AssertionError):  # refused, or no router within 1 s
         return False
 
 
@@ -87,7 +89,7 @@ def test_acl_lets_each_identity_put_only_on_its_own_keys(pki: Path, router: str)
             return st.seq
 
         seq = pub1()
-        assert wait_until(lambda: d2.neighbours.get(1, d2.now()) is not None, 5), "drone 1's own state denied"
+        wait_until(lambda: d2.neighbours.get(1, d2.now()) is not None, 5, 0.02, message="drone 1's own state denied")
         # Drone 1 tries the operator's keys (even with a genuinely signed message) and drone 3's keys.
         dk = keys.density_key(SWARM)
         genuine = sign(DensityConfig(boot_id=9, seq=1, t=d1.now(), region=square(0, 0, 100), density={},
@@ -100,7 +102,7 @@ def test_acl_lets_each_identity_put_only_on_its_own_keys(pki: Path, router: str)
         tok = d1.session.liveliness().declare_token(keys.alive_key(SWARM, 3))
         try:
             seq = pub1()
-            assert wait_until(lambda: (n := d2.neighbours.get(1, d2.now())) and n.state.seq >= seq, 5)
+            wait_until(lambda: (n := d2.neighbours.get(1, d2.now())) and n.state.seq >= seq, 5, 0.02)
             time.sleep(0.3)
             assert d2.density is None
             assert d2.neighbours.get(3, d2.now()) is None
@@ -112,15 +114,15 @@ def test_acl_lets_each_identity_put_only_on_its_own_keys(pki: Path, router: str)
         with OperatorClient(cfg_for(pki, router, "operator"), sk) as op:
             d = op.publish_density(region=square(0, 0, 100), density={"gaussian": []}, origin=ORIGIN,
                                    baseline=1000.0)
-            assert wait_until(lambda: d2.density is not None and d2.density.version == d.version, 5)
-            assert wait_until(lambda: d1.density is not None and d1.density.version == d.version, 5)
+            wait_until(lambda: d2.density is not None and d2.density.version == d.version, 5, 0.02)
+            wait_until(lambda: d1.density is not None and d1.density.version == d.version, 5, 0.02)
     # The operator has gone; drone 2 restarts and is served the configuration by drone 1 through the
     # ACL (drones may declare a queryable and reply on config/**; what they serve is signed).
     with DroneMeshNode(cfg_for(pki, router, "drone-1"), 1, origin=ORIGIN) as d1b:
-        assert wait_until(lambda: d1b.density is None, 0.1)
+        wait_until(lambda: d1b.density is None, 0.1, 0.02)
         d1b.offer_config(dk, sign(DensityConfig(boot_id=d.boot_id, seq=d.seq + 1, t=d1b.now(),
                                                 region=square(0, 0, 100), density={}, origin=ORIGIN,
                                                 baseline=1000.0), dk, sk))
         with DroneMeshNode(cfg_for(pki, router, "drone-2"), 2, origin=ORIGIN) as late:
-            assert wait_until(lambda: late.density is not None, 5)
+            wait_until(lambda: late.density is not None, 5, 0.02)
             assert late.density is not None and late.density.seq == d.seq + 1

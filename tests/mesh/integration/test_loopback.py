@@ -26,19 +26,10 @@ from mesh.messages import Command, DensityConfig, ViewAngleConfig, encode
 from mesh.node import DroneMeshNode
 from mesh.operator import CommandResult, OperatorClient
 from mesh.signing import generate_keypair, load_private_key, sign
-from tests.mesh.helpers import (
-    DRONE_PROC,
-    ORIGIN,
-    Child,
-    children,
-    free_port,
-    square,
-    start_router,
-    state,
-    wait_until,
-)
+from tests.harness import ChildProcess, running, wait_until
+from tests.mesh.helpers import DRONE_PROC, ORIGIN, free_port, square, start_router, state
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+pytestmark = pytest.mark.timeout(90)
 LEASE_MS = 1000
 _swarm_n = [0]
 
@@ -46,7 +37,7 @@ _swarm_n = [0]
 @pytest.fixture(scope="module")
 def router() -> Iterator[str]:
     ep = f"tcp/127.0.0.1:{free_port()}"
-    with children() as kids:
+    with running() as kids:
         start_router(kids, ep, "--lease-ms", str(LEASE_MS))
         yield ep
 
@@ -70,7 +61,7 @@ def test_restart_accepted_replay_and_invalid_dropped(router: str) -> None:
     sw = new_swarm()
     with DroneMeshNode(client_cfg(router, sw), 1, origin=ORIGIN) as node, \
             open_session(client_cfg(router, sw)) as raw:
-        wait_until(lambda: raw.info.routers_zid(), 5)
+        wait_until(lambda: raw.info.routers_zid(), 5, 0.02)
         time.sleep(0.3)  # let the node's subscription reach the router
         t = node.now()
         k5 = keys.state_key(sw, 5)
@@ -87,8 +78,8 @@ def test_restart_accepted_replay_and_invalid_dropped(router: str) -> None:
         raw.put(k5, msgpack.packb(nan))
         raw.put(k5, encode(state(5, boot_id=222, seq=10, t=t + 60)))  # from the future
         raw.put(k5, encode(state(5, boot_id=222, seq=2, t=t + 0.03)))  # marker: last, valid
-        ok = wait_until(lambda: (n := node.neighbours.get(5, node.now())) and n.state.seq == 2, 5)
-        assert ok, node.drops.snapshot()
+        wait_until(lambda: (n := node.neighbours.get(5, node.now())) and n.state.seq == 2, 5, 0.02,
+                   message=lambda: node.drops.snapshot())
         n = node.neighbours.get(5, node.now())
         assert n is not None and n.state.boot_id == 222
         assert node.drops.snapshot() == {"replay": 1, "old_boot": 1, "key_mismatch": 1, "malformed": 1,
@@ -100,7 +91,7 @@ def test_polled_states_wait_in_zenoh_until_drained_then_pass_the_same_checks(rou
     sw = new_swarm()
     with DroneMeshNode(client_cfg(router, sw), 1, origin=ORIGIN, poll_states=True) as node, \
             open_session(client_cfg(router, sw)) as raw:
-        wait_until(lambda: raw.info.routers_zid(), 5)
+        wait_until(lambda: raw.info.routers_zid(), 5, 0.02)
         time.sleep(0.3)  # let the node's subscription reach the router
         t = node.now()
         k5 = keys.state_key(sw, 5)
@@ -116,7 +107,7 @@ def test_polled_states_wait_in_zenoh_until_drained_then_pass_the_same_checks(rou
             taken.append(node.drain_states())
             return len(node.neighbours.all(node.now())) == 2
 
-        assert wait_until(drained_both, 5)
+        wait_until(drained_both, 5, 0.02)
         assert sum(taken) == 6
         n5 = node.neighbours.get(5, node.now())
         assert n5 is not None and n5.state.seq == 3
@@ -128,18 +119,18 @@ def test_killed_process_leaves_coverage_within_lease_but_stays_in_avoidance(rout
     sw = new_swarm()
     cfg = client_cfg(router, sw)
     own_fp = square(0, 0, 10)
-    with children() as kids, DroneMeshNode(cfg, 1, origin=ORIGIN) as node:
-        kid = Child([sys.executable, str(DRONE_PROC), "--id", "2", "--config", json.dumps(cfg.to_dict()),
+    with running() as kids, DroneMeshNode(cfg, 1, origin=ORIGIN) as node:
+        kid = ChildProcess([sys.executable, str(DRONE_PROC), "--id", "2", "--config", json.dumps(cfg.to_dict()),
                      "--x", "15", "--half", "10"])
         kids.append(kid)
 
         def covered() -> bool:
             return [n.drone_id for n in node.neighbours.coverage_neighbours(own_fp, node.now())] == [2]
 
-        assert wait_until(covered, 15), kid.stderr_tail()
+        wait_until(covered, 15, 0.02, message=lambda: kid.tail())
         kid.proc.send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
-        assert wait_until(lambda: not covered(), LEASE_MS / 1000 + 1.0)
+        wait_until(lambda: not covered(), LEASE_MS / 1000 + 1.0, 0.02)
         gone_after = time.monotonic() - t_kill
         assert gone_after <= LEASE_MS / 1000 + 0.5
         av = node.neighbours.avoidance_neighbours((0, 0, 40), 35.0, node.now())
@@ -178,18 +169,18 @@ def test_late_joiner_gets_config_after_operator_exited_and_commands_are_acked(
     cfg = client_cfg(router, sw, opkey[1])
     with DroneMeshNode(cfg, 1, origin=ORIGIN) as n1:
         time.sleep(0.3)
-        op = Child([sys.executable, "-c", OPERATOR_SCRIPT, json.dumps(cfg.to_dict()), str(opkey[0])])
+        op = ChildProcess([sys.executable, "-c", OPERATOR_SCRIPT, json.dumps(cfg.to_dict()), str(opkey[0])])
         try:
             version = tuple(json.loads(op.wait_for(lambda s: s.startswith("["), 20)))
             assert op.proc.wait(20) == 0
         finally:
             op.stop()
-        assert wait_until(lambda: n1.density is not None, 5)
+        wait_until(lambda: n1.density is not None, 5, 0.02)
         assert n1.density is not None and n1.density.version == version
         assert any(isinstance(e, ConfigChanged) for e in n1.events.drain())
         # The operator has exited; drone 2 joins now and gets both configurations from drone 1.
         with DroneMeshNode(cfg, 2, origin=ORIGIN) as n2:
-            assert wait_until(lambda: n2.density is not None and n2.view_angle is not None, 5)
+            wait_until(lambda: n2.density is not None and n2.view_angle is not None, 5, 0.02)
             assert n2.density is not None and n2.density.version == version
             assert n2.view_angle is not None and n2.view_angle.yaw == 1.5
             assert n2.density.density == n1.density.density
@@ -204,7 +195,7 @@ def test_late_joiner_gets_config_after_operator_exited_and_commands_are_acked(
             try:
                 with OperatorClient(cfg, load_private_key(opkey[0])) as opc:
                     assert opc.epoch > version[0]  # raised above the epoch the swarm holds
-                    assert wait_until(lambda: opc.alive_ids() == {1, 2}, 5)
+                    wait_until(lambda: opc.alive_ids() == {1, 2}, 5, 0.02)
                     res = opc.command("hold", "all", timeout_s=5)
                     assert res.missing == set() and res.all_accepted, res
                     assert {a.detail for a in res.acks.values()} == {"hold"}
@@ -232,13 +223,13 @@ def test_forged_and_replayed_operator_messages_relayed_by_a_drone_are_rejected(
                              origin=origin, baseline=1000.0)
 
     with DroneMeshNode(cfg, 1, origin=ORIGIN) as node, open_session(client_cfg(router, sw)) as relay:
-        assert wait_until(lambda: relay.info.routers_zid(), 5)
+        wait_until(lambda: relay.info.routers_zid(), 5, 0.02)
         time.sleep(0.3)
         t = node.now()
         v1, v2 = sign(dens(1), dk, sk), sign(dens(2), dk, sk)
         relay.put(dk, v1)
         relay.put(dk, v2)
-        assert wait_until(lambda: node.density is not None and node.density.seq == 2, 5)
+        wait_until(lambda: node.density is not None and node.density.seq == 2, 5, 0.02)
         drone_key = Ed25519PrivateKey.generate()  # a relaying drone's own key: cannot forge
         env = msgpack.unpackb(v2)
         body = msgpack.unpackb(env["b"])
@@ -259,13 +250,13 @@ def test_forged_and_replayed_operator_messages_relayed_by_a_drone_are_rejected(
         old_cmd = Command(boot_id=50, seq=7, t=t - 3600, command_id=2, action="land", target="all")
         ck = keys.cmd_key(sw, "all")
         relay.put(ck, sign(good_cmd, ck, sk))
-        assert wait_until(lambda: any(isinstance(e, CommandReceived) for e in node.events.drain()), 5)
+        wait_until(lambda: any(isinstance(e, CommandReceived) for e in node.events.drain()), 5, 0.02)
         relay.put(ck, sign(good_cmd, ck, sk))  # replayed command: no second delivery
         relay.put(ck, sign(old_cmd, ck, sk))  # genuine but old: refused
         relay.put(keys.cmd_key(sw, 1), sign(good_cmd, ck, sk))  # "all" signature moved to cmd/1
         marker = sign(dens(8), dk, sk)
         relay.put(dk, marker)
-        assert wait_until(lambda: node.density is not None and node.density.seq == 8, 5)
+        wait_until(lambda: node.density is not None and node.density.seq == 8, 5, 0.02)
         time.sleep(0.1)
         assert node.drops.snapshot() == {"stale_version": 2, "bad_signature": 4, "origin_mismatch": 1,
                                          "stale_command": 1}
@@ -291,7 +282,7 @@ def test_peer_full_mesh_for_small_swarms() -> None:
             return all({x.drone_id for x in n.neighbours.all(n.now())} == {1, 2, 3} - {n.drone_id}
                        for n in nodes)
 
-        assert wait_until(all_see_all, 10, step_s=0.1)
+        wait_until(all_see_all, 10, 0.1)
         assert len(b.session.info.peers_zid()) == 2 and len(c.session.info.peers_zid()) == 2
         # Only adjacent footprints overlap: 1-2 and 2-3.
         assert [x.drone_id for x in c.neighbours.coverage_neighbours(fps[2], c.now())] == [2]
@@ -315,7 +306,7 @@ def test_two_operators_commanding_at_once_each_collect_only_their_own_drones_ack
         for th in threads:
             th.start()
         try:
-            assert wait_until(lambda: op_a.alive_ids() == {1, 2} and op_b.alive_ids() == {1, 2}, 5)
+            wait_until(lambda: op_a.alive_ids() == {1, 2} and op_b.alive_ids() == {1, 2}, 5, 0.02)
             results: dict[str, CommandResult] = {}
 
             def send(op: OperatorClient, action: str, drone: int) -> None:

@@ -15,9 +15,10 @@ import pytest
 import zenoh
 
 from mesh.config import ROUTER_RUNTIME, MeshConfig, open_session
-from tests.mesh.helpers import children, free_port, start_router
+from tests.harness import running
+from tests.mesh.helpers import free_port, start_router
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
+pytestmark = pytest.mark.timeout(60)
 MESSAGES = 20_000
 
 
@@ -26,7 +27,7 @@ def test_a_blocking_flood_through_the_router_arrives_whole_and_no_session_lapses
     cfg = MeshConfig(swarm="flood", mode="client", connect=(ep,), lease_ms=1000)
     received = [0]
     lapses = [0]
-    with children() as kids:
+    with running() as kids:
         start_router(kids, ep, "--lease-ms", "1000", prefix=("env", f"ZENOH_RUNTIME={ROUTER_RUNTIME}"))
         with open_session(cfg) as sub, open_session(cfg) as pub:
             sub.declare_subscriber("flood/x", lambda _s: received.__setitem__(0, received[0] + 1))
