@@ -1,6 +1,7 @@
 """Child processes of ``ptzcov sim``: started with exec (never fork after a Zenoh session), waited for by
 their READY line, and stopped by pid (SIGTERM, then SIGKILL after a grace period). Each is the leader of
-its own process group in the sim's session; companions may be niced (``Child(..., nice=N)``)."""
+its own process group in the sim's session; companions may be niced (``Child(..., nice=N)``). Each is tied
+to this process's lifeline (``companion.sim.lifeline``): if we die, even by SIGKILL, it stops by itself."""
 
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
 
+from companion.sim.lifeline import tie
+
 
 class ProcessError(RuntimeError):
     """A child process failed to start or died."""
@@ -27,19 +30,24 @@ class Child:
     """One started process: ``argv``, its log file, and its pid."""
 
     def __init__(self, name: str, argv: Sequence[str], log_path: Path, env: dict[str, str] | None = None,
-                 stdout_pipe: bool = False, nice: int = 0) -> None:
+                 stdout_pipe: bool = False, nice: int = 0, lifeline: bool = True, last: bool = False) -> None:
         """``nice`` > 0 lowers the child's CPU priority (through ``nice(1)``, which execs: the pid stays the
-        child's; every thread it starts inherits it)."""
+        child's; every thread it starts inherits it). With ``lifeline`` (a Python ``-m``/``-c`` argv only)
+        the child ends itself once this process is gone (``companion.sim.lifeline``; a ``last`` child
+        once the others are gone too); ``argv`` stays the command as given (plus ``nice``), without the
+        lifeline's bootstrap."""
         self.name = name
         self.argv = list(argv)
         nice_cmd = shutil.which("nice") if nice > 0 else None
         if nice_cmd is not None:
             self.argv = [nice_cmd, "-n", str(nice), *self.argv]
+        run_argv, pass_fds = tie(self.argv, last) if lifeline else (self.argv, ())
+        self._terminated = False
         self.log_path = log_path
         log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log: IO[bytes] = log_path.open("wb")
         self.proc = subprocess.Popen(
-            self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE if stdout_pipe else self._log,
+            run_argv, stdin=subprocess.PIPE, pass_fds=pass_fds, stdout=subprocess.PIPE if stdout_pipe else self._log,
             stderr=self._log, env={**os.environ, **(env or {})},
             # its own process group (a terminal's Ctrl-C reaches only the sim, which stops its children by
             # pid) but our session: Linux's autogroup scheduler shares the CPU equally between sessions, so
@@ -87,11 +95,18 @@ class Child:
             return self.log_path.read_bytes()[-n:].decode(errors="replace")
         return ""
 
-    def stop(self, grace_s: float = 5.0) -> int | None:
-        """SIGTERM by pid, wait, SIGKILL if needed; returns the exit code."""
-        if self.alive():
+    def terminate(self) -> None:
+        """SIGTERM by pid, once (a second one could cut the child's shutdown short)."""
+        if not self._terminated and self.alive():
+            self._terminated = True
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.proc.pid, signal.SIGTERM)
+
+    def stop(self, grace_s: float = 5.0) -> int | None:
+        """SIGTERM by pid (unless sent already), wait up to ``grace_s``, SIGKILL if needed; returns the exit
+        code."""
+        if self.alive():
+            self.terminate()
             try:
                 self.proc.wait(timeout=grace_s)
             except subprocess.TimeoutExpired:
@@ -159,10 +174,10 @@ def _ephemeral_low() -> int:
 
 
 def stop_all(children: Sequence[Child], grace_s: float = 5.0) -> None:
-    """Stop children in reverse start order: SIGTERM all first so they shut down in parallel."""
+    """Stop children in reverse start order: SIGTERM all first so they shut down in parallel, and give them
+    ``grace_s`` together (not each in turn: N slow children cost grace_s, not N times it)."""
     for c in reversed(children):
-        if c.alive():
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(c.pid, signal.SIGTERM)
+        c.terminate()
+    deadline = time.monotonic() + grace_s
     for c in reversed(children):
-        c.stop(grace_s)
+        c.stop(max(0.0, deadline - time.monotonic()))

@@ -180,7 +180,8 @@ class Swarm:
             argv += ["--param", p]
         if o.mavlink_loss_pct > 0:
             argv += ["--loss", f"{o.mavlink_loss_pct:g}"]
-        child = Child("sitl_mock", argv, o.run_dir / "logs" / "sitl.log", self._env(), stdout_pipe=True)
+        # last: if this process dies, the vehicle model outlives the companions (they leave it holding)
+        child = Child("sitl_mock", argv, o.run_dir / "logs" / "sitl.log", self._env(), stdout_pipe=True, last=True)
         self.children.append(child)
         child.wait_ready("READY", 30.0)
         return control
@@ -202,7 +203,7 @@ class Swarm:
         from mesh.config import ROUTER_RUNTIME
 
         child = Child("mesh.router", argv, self.o.run_dir / "logs" / "router.log", self._env(ROUTER_RUNTIME),
-                      stdout_pipe=True)
+                      stdout_pipe=True, last=True)
         self.children.append(child)
         child.wait_ready("READY", 30.0)
 
