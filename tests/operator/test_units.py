@@ -18,7 +18,8 @@ from companion.operator.connect import OperatorSettings, load_settings, read_con
 from companion.operator.document import load_plan
 from companion.operator.errors import OperatorError
 from mesh import DensityConfig, MeshConfig, generate_keypair, keys, load_public_key, open_session, verify
-from tests.operator.helpers import free_port, wait_until
+from tests.harness import wait_until
+from tests.operator.helpers import free_port
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 GAUSS = {"gaussian": [{"weight": 1.0, "center": [0.0, 0.0], "scale": [20.0, 20.0]}]}
@@ -259,7 +260,7 @@ baseline = 1000.0
             assert f"{bad}: gaussian[0].weight" in r.stderr and "the drones keep their current map" in r.stderr
             r = invoke(["density", "set", str(good), "--no-wait", *common])
             assert r.exit_code == 0, r.output
-            assert wait_until(lambda: len(heard) >= 1, 5.0)
+            wait_until(lambda: len(heard) >= 1, 5.0)
         finally:
             sub.undeclare()
     assert len(heard) == 1

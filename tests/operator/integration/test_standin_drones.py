@@ -21,7 +21,8 @@ from click.testing import CliRunner
 
 from companion.cli import main
 from mesh import MeshConfig, generate_keypair, keys, open_session
-from tests.operator.helpers import ROOT, Child, child_env, free_port, start_drone, start_router, wait_until
+from tests.harness import ChildProcess, child_env, running, wait_until
+from tests.operator.helpers import ROOT, free_port, start_drone, start_router
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -29,7 +30,7 @@ pytestmark = pytest.mark.timeout(120)
 class Swarm:
     def __init__(self, endpoint: str, name: str, key: Path, pub: Path, state: Path) -> None:
         self.endpoint, self.name, self.key, self.pub, self.state = endpoint, name, key, pub, state
-        self.drones: dict[int, Child] = {}
+        self.drones: dict[int, ChildProcess] = {}
 
     def args(self, *cmd: str, timeout_s: float = 5.0) -> list[str]:
         return [*cmd, "--mesh", self.endpoint, "--swarm", self.name, "--operator-key", str(self.key),
@@ -41,17 +42,13 @@ class Swarm:
 
 
 @pytest.fixture(scope="module")
-def kids() -> Iterator[list[Child]]:
-    procs: list[Child] = []
-    try:
+def kids() -> Iterator[list[ChildProcess]]:
+    with running() as procs:
         yield procs
-    finally:
-        for p in reversed(procs):
-            p.stop()
 
 
 @pytest.fixture(scope="module")
-def endpoint(kids: list[Child]) -> str:
+def endpoint(kids: list[ChildProcess]) -> str:
     ep = f"tcp/127.0.0.1:{free_port()}"
     start_router(kids, ep)
     return ep
@@ -65,7 +62,7 @@ def keypair(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]
 
 
 @pytest.fixture(scope="module")
-def swarm(kids: list[Child], endpoint: str, keypair: tuple[Path, Path, Path]) -> Swarm:
+def swarm(kids: list[ChildProcess], endpoint: str, keypair: tuple[Path, Path, Path]) -> Swarm:
     sw = Swarm(endpoint, f"op-{uuid.uuid4().hex[:8]}", *keypair)
     for i in (1, 2, 3):
         sw.drones[i] = start_drone(kids, i, sw.mesh_cfg(), *(["--refuse", "land"] if i == 3 else []))
@@ -76,7 +73,7 @@ def invoke(args: list[str]) -> Any:
     return CliRunner().invoke(main, args, catch_exceptions=False)
 
 
-def density_events(d: Child) -> list[list[int]]:
+def density_events(d: ChildProcess) -> list[list[int]]:
     return [e["density"] for e in d.events() if "density" in e]
 
 
@@ -102,13 +99,13 @@ def test_command_to_absent_drone_times_out(swarm: Swarm) -> None:
     assert re.search(r"│\s+2\s+│\s+accepted", r.stdout)
 
 
-def test_silent_drone_times_out(kids: list[Child], endpoint: str, keypair: tuple[Path, Path, Path]) -> None:
+def test_silent_drone_times_out(kids: list[ChildProcess], endpoint: str, keypair: tuple[Path, Path, Path]) -> None:
     quiet = Swarm(endpoint, f"quiet-{uuid.uuid4().hex[:8]}", *keypair)
     d = start_drone(kids, 7, quiet.mesh_cfg(), "--no-ack")
     r = invoke(quiet.args("start", "--all", timeout_s=1.0))
     assert r.exit_code == 3, r.output
     assert re.search(r"│\s+7\s+│\s+NO ANSWER", r.stdout)
-    assert wait_until(lambda: {"cmd": "start"} in d.events(), 3.0), "the command reached the drone"
+    wait_until(lambda: {"cmd": "start"} in d.events(), 3.0, message="the command to reach the drone")
 
 
 def test_no_drone_on_the_mesh_is_exit_3(endpoint: str, keypair: tuple[Path, Path, Path]) -> None:
@@ -167,7 +164,7 @@ def test_density_set_bad_is_not_published_good_reaches_every_drone(swarm: Swarm,
             assert "nothing was published" in r.stderr
             r2 = invoke(swarm.args("density", "set", str(good), "--scenario", "paper-case-2"))
             assert r2.exit_code == 0, r2.output
-            assert wait_until(lambda: len(heard) >= 1, 5.0)
+            wait_until(lambda: len(heard) >= 1, 5.0)
         finally:
             sub.undeclare()
     assert len(heard) == 1, "only the good map was published"
@@ -175,10 +172,10 @@ def test_density_set_bad_is_not_published_good_reaches_every_drone(swarm: Swarm,
     assert m, r2.stdout
     version = [int(m.group(1)), int(m.group(2))]
     for i, d in swarm.drones.items():
-        def adopted(d: Child = d) -> bool:
+        def adopted(d: ChildProcess = d) -> bool:
             return version in density_events(d)
 
-        assert wait_until(adopted, 5.0), f"drone {i}: {d.events()[-3:]}"
+        wait_until(adopted, 5.0, message=lambda: f"drone {i}: {d.events()[-3:]}")  # noqa: B023 (called at once)
         assert density_events(d)[: len(before[i])] == before[i]
         assert density_events(d)[len(before[i]):] == [version], "the refused map never reached a drone"
 
@@ -212,10 +209,10 @@ def test_view_angle_set_and_clear_reach_the_drone(swarm: Swarm) -> None:
                    and abs(e["view_angle"]["yaw"] - math.pi / 2) < 1e-12 and e["view_angle"]["gain"] == 0.5
                    for e in d1.events())
 
-    assert wait_until(got_set, 5.0), d1.events()[-3:]
+    wait_until(got_set, 5.0, message=lambda: d1.events()[-3:])
     r = invoke(swarm.args("view-angle", "clear", "--all"))
     assert r.exit_code == 0, r.output
-    assert wait_until(lambda: d1.events()[-1] == {"view_angle": {"yaw": None, "pan": None, "tilt": None,
+    wait_until(lambda: d1.events()[-1] == {"view_angle": {"yaw": None, "pan": None, "tilt": None,
                                                                   "gain": None}}, 5.0)
 
 
