@@ -9,14 +9,15 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from companion.sim.configs import to_toml
-from companion.sim.procs import Child, free_port, free_udp_block, python_argv, stop_all
+from companion.sim.procs import free_port, python_argv
+from tests.harness import ChildProcess, start_vehicle_model, wait_until
+from tests.harness.proc import stop_all
 from tests.node.helpers import good_config
 
 SWARM = "t"
@@ -39,8 +40,8 @@ class Stack:
     operator_pub: Path
     record: Path
     op: Any  # mesh.OperatorClient
-    companion: Child
-    children: list[Child] = field(default_factory=list)
+    companion: ChildProcess
+    children: list[ChildProcess] = field(default_factory=list)
 
     def records(self, kind: str | None = None) -> list[dict[str, Any]]:
         """The companion's flight record so far (flushed about once a second)."""
@@ -58,16 +59,6 @@ class Stack:
         """Drone 1's latest DroneStatus as the operator sees it (None if not heard)."""
         view = self.op.swarm_status(wait_s=wait_s).get(1)
         return None if view is None else view.status
-
-
-def wait(pred: Callable[[], Any], timeout_s: float, step_s: float = 0.2) -> Any:
-    """Poll ``pred`` until truthy or ``timeout_s`` (wall) passes; returns its last value."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        v = pred()
-        if v or time.monotonic() > deadline:
-            return v
-        time.sleep(step_s)
 
 
 def _mesh_env(router: bool = False) -> dict[str, str]:
@@ -89,25 +80,21 @@ def running_stack(d: Path, *, pki: Path | None = None, mavlink_key: Path | None 
     from mesh.config import TlsConfig
     from mesh.signing import generate_keypair
 
-    children: list[Child] = []
+    children: list[ChildProcess] = []
     op = None
     try:
-        vport, control, mesh_port = free_udp_block(1), free_udp_block(1), free_port()
-        sitl_argv = python_argv("-m", "sitl_mock", "--instances", "1", "--base-port", str(vport),
-                                "--local-port-base", str(vehicle_local_port), "--gcs-port", "0", "--control-port", str(control),
-                                "--speed", f"{speed:g}", "--param", "MPC_TKO_SPEED=3")
-        if mavlink_key is not None:
-            sitl_argv += ["--signing-key", str(mavlink_key)]
-        sitl = Child("sitl", sitl_argv, d / "logs" / "sitl.log", ENV, stdout_pipe=True)
-        children.append(sitl)
-        sitl.wait_ready("READY", 30)
+        sitl = start_vehicle_model(params={"MPC_TKO_SPEED": 3}, speed=speed, local_port_base=vehicle_local_port,
+                                   extra=["--signing-key", str(mavlink_key)] if mavlink_key is not None else [],
+                                   log_path=d / "logs" / "sitl.log")
+        children.append(sitl.child)
+        vport, control, mesh_port = sitl.port, sitl.control_port, free_port()
         scheme = "tls" if pki is not None else "tcp"
         endpoint = f"{scheme}/127.0.0.1:{mesh_port}"
         router_argv = python_argv("-m", "mesh.router", "--listen", endpoint, "--lease-ms", "1000")
         if pki is not None:
             router_argv += ["--tls-ca", str(pki / "swarm-ca.pem"), "--tls-cert", str(pki / "router.pem"),
                             "--tls-key", str(pki / "router.key"), "--acl", str(pki / "acl.json")]
-        router = Child("router", router_argv, d / "logs" / "router.log", _mesh_env(router=True), stdout_pipe=True)
+        router = ChildProcess(router_argv, "router", d / "logs" / "router.log", _mesh_env(router=True))
         children.append(router)
         router.wait_ready("READY", 30)
         if pki is not None:
@@ -129,8 +116,8 @@ def running_stack(d: Path, *, pki: Path | None = None, mavlink_key: Path | None 
         cfg_path.write_text(to_toml(doc))
         if before_companion is not None:
             before_companion(endpoint)
-        comp = Child("companion", python_argv("-m", "companion.cli", "companion", "--config", str(cfg_path)),
-                     d / "logs" / "companion.log", _mesh_env())
+        comp = ChildProcess(python_argv("-m", "companion.cli", "companion", "--config", str(cfg_path)), "companion",
+                            d / "logs" / "companion.log", _mesh_env())
         children.append(comp)
         tls = None
         if pki is not None:
@@ -157,15 +144,14 @@ def start_covering(stack: Stack, timeout_s: float = 90.0) -> Any:
     from sitl_mock.control import ControlClient
 
     op, comp = stack.op, stack.companion
-    assert wait(lambda: 1 in op.alive_ids(timeout_s=0.3), 40), comp.tail()
+    wait_until(lambda: 1 in op.alive_ids(timeout_s=0.3), 40, 0.2, message=lambda: comp.tail())
     cfg = publish_good_map(stack)
     res = op.command("start", 1, timeout_s=15.0)
     assert res.acks and res.acks[1].accepted, (res, comp.tail())
     with ControlClient(stack.control_port) as cc:
-        ok = wait(lambda: cc.truth(0)["z"] > 11.0 and cc.truth(0)["behaviour"] == "offboard", timeout_s)
-        assert ok, comp.tail()
-    assert wait(lambda: any(e["event"] == "state" and e["detail"].startswith("covering")
-                            for e in stack.records("event")), 10), comp.tail()
+        wait_until(lambda: cc.truth(0)["z"] > 11.0 and cc.truth(0)["behaviour"] == "offboard", timeout_s, 0.2)
+    wait_until(lambda: any(e["event"] == "state" and e["detail"].startswith("covering")
+                            for e in stack.records("event")), 10, 0.2, message=lambda: comp.tail())
     return cfg
 
 

@@ -15,8 +15,9 @@ from click.testing import CliRunner
 
 from companion.sim.configs import to_toml
 from companion.sim.procs import python_argv
+from tests.harness import wait_until
 from tests.hostile.bad_maps import BAD_MAPS
-from tests.hostile.stack import ORIGIN, REGION, SWARM, Stack, wait
+from tests.hostile.stack import ORIGIN, REGION, SWARM, Stack
 from tests.node.helpers import good_config
 
 
@@ -30,15 +31,12 @@ def _density_set(stack: Stack, path: Path, state_file: Path) -> Any:
 
 def _maps(stack: Stack) -> list[dict[str, Any]]:
     return stack.records("map")
-
-
-@pytest.mark.integration
 @pytest.mark.timeout(180)
 def test_bad_maps_are_refused_and_the_swarm_keeps_its_map(covering: tuple[Stack, Any], tmp_path: Path) -> None:
     from sitl_mock.control import ControlClient
 
     stack, good = covering
-    assert wait(lambda: (s := stack.status()) is not None and s.config_version == good.version, 10)
+    wait_until(lambda: (s := stack.status()) is not None and s.config_version == good.version, 10, 0.2)
     maps_before = len(_maps(stack))
     # 1. `ptzcov density set BAD`: each kind refused with exit 2 (nothing sent), naming file and field.
     for name, make, file_name, key, words in BAD_MAPS:
@@ -70,8 +68,8 @@ def test_bad_maps_are_refused_and_the_swarm_keeps_its_map(covering: tuple[Stack,
         signed_bad = stack.op.publish_density(
             region=list(REGION), origin=ORIGIN, baseline=1000.0,
             density={"gaussian": [{"weight": 1.0, "center": [-150.0, 0.0], "scale": [-5.0, 20.0]}]})
-        assert wait(lambda: any(e["event"] == "map_refused" and "scale" in e["detail"]
-                                for e in stack.records("event")), 15), stack.companion.tail()
+        wait_until(lambda: any(e["event"] == "map_refused" and "scale" in e["detail"]
+                                for e in stack.records("event")), 15, 0.2, message=lambda: stack.companion.tail())
         time.sleep(1.5)
         status = stack.status()
         assert status is not None and status.config_version == good.version != signed_bad.version, status
@@ -92,9 +90,6 @@ def _listeners() -> tuple[socket.socket, socket.socket]:
     tcp.settimeout(0.5)
     udp.settimeout(0.5)
     return udp, tcp
-
-
-@pytest.mark.integration
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize(
     ("change", "key"),

@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 from mesh import keys
 from mesh.messages import Command, DensityConfig, encode
 from mesh.signing import load_private_key, sign
-from tests.hostile.stack import ORIGIN, REGION, SWARM, Stack, wait
+from tests.harness import wait_until
+from tests.hostile.stack import ORIGIN, REGION, SWARM, Stack
 from tests.mesh.helpers import state
 
 BATCH = 25
@@ -169,9 +170,6 @@ def operator_messages(op_key: Ed25519PrivateKey, held: tuple[int, int]) -> Any:
 def _drops(stack: Stack) -> dict[str, int]:
     recs = stack.records("stats")
     return dict(recs[-1]["drops"]) if recs else {}
-
-
-@pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_fuzzed_mesh_messages_never_reach_the_controller(covering: tuple[Stack, Any]) -> None:
     import zenoh
@@ -225,7 +223,7 @@ def test_fuzzed_mesh_messages_never_reach_the_controller(covering: tuple[Stack, 
         now = _drops(stack)
         return all(now.get(r, 0) >= n for r, n in expected.items())
 
-    wait(counted, 60, 0.5)
+    wait_until(counted, 60, 0.5)
     now = _drops(stack)
     assert stack.companion.alive(), stack.companion.tail()
     for reason, n in expected.items():

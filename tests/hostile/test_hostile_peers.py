@@ -24,11 +24,12 @@ from mesh.acl import swarm_acl
 from mesh.config import MeshConfig, TlsConfig, open_session
 from mesh.messages import Command, DensityConfig, encode
 from mesh.signing import generate_keypair, load_private_key, sign
-from tests.hostile.stack import ORIGIN, REGION, SWARM, Stack, running_stack, start_covering, wait, write_mavlink_key
+from tests.harness import wait_until
+from tests.hostile.stack import ORIGIN, REGION, SWARM, Stack, running_stack, start_covering, write_mavlink_key
 from tests.mesh.certs import make_ca, make_cert, openssl_available
 from tests.mesh.helpers import state
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(240),
+pytestmark = [pytest.mark.timeout(240),
               pytest.mark.skipif(not openssl_available(), reason="openssl not installed")]
 
 
@@ -61,8 +62,9 @@ def _joins(cfg: MeshConfig) -> bool:
 
     try:
         with open_session(cfg) as s:
-            return bool(wait(lambda: list(s.info.routers_zid()), 1.5, 0.05))
-    except zenoh.ZError:
+            wait_until(lambda: list(s.info.routers_zid()), 1.5, message="a router")
+            return True
+    except (zenoh.ZError, AssertionError):  # refused, or no router within 1.5 s
         return False
 
 
@@ -103,7 +105,7 @@ def test_hostile_peers_cannot_steer_the_drone_or_its_vehicle(tmp_path: Path) -> 
                            vehicle_local_port=local) as stack:
             good = start_covering(stack)
             # the companion's start-up fetch met drone 2's forged configuration and refused it by signature
-            assert wait(lambda: _drops(stack).get("bad_signature", 0) >= 1, 40), _drops(stack)
+            wait_until(lambda: _drops(stack).get("bad_signature", 0) >= 1, 40, 0.2, message=lambda: _drops(stack))
             sessions.pop().undeclare()  # stop serving it, so the 30 s refresh cannot count it again below
             before = _app_events(stack)
             drops_before = _drops(stack)

@@ -11,9 +11,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_short_soak_meets_the_three_conditions(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "bench" / "soak" / "run.py"), "--drones", "4",
