@@ -1,28 +1,26 @@
-"""Argument, config and density-file handling of the operator CLI (no router process)."""
+"""Density documents (``companion.operator.document``): scenarios, map files, TOML, GeoJSON and raster maps;
+errors naming the file and field."""
 
 from __future__ import annotations
 
 import json
 import math
-import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from companion.cli import main
 from companion.coverage import InputError, Scenario, parse_density_table
-from companion.operator.connect import OperatorSettings, load_settings, read_config
+from companion.operator.connect import OperatorSettings
 from companion.operator.document import load_plan
-from companion.operator.errors import OperatorError
-from mesh import DensityConfig, MeshConfig, generate_keypair, keys, load_public_key, open_session, verify
-from tests.harness import wait_until
-from tests.operator.helpers import free_port
 
 ORIGIN = (47.397742, 8.545594, 488.0)
+
+
 GAUSS = {"gaussian": [{"weight": 1.0, "center": [0.0, 0.0], "scale": [20.0, 20.0]}]}
+
+
 # a small region keeps the engine's checks (density mass, area of interest) fast
 SMALL = OperatorSettings(origin=ORIGIN, region=[[-60, -60], [60, -60], [60, 60], [-60, 60]],
                          objective={"baseline": 1000.0}, source="op.toml")
@@ -31,70 +29,6 @@ SMALL = OperatorSettings(origin=ORIGIN, region=[[-60, -60], [60, -60], [60, 60],
 def write(path: Path, data: Any) -> Path:
     path.write_text(data if isinstance(data, str) else json.dumps(data))
     return path
-
-
-def invoke(args: list[str], env: dict[str, str] | None = None) -> Any:
-    return CliRunner().invoke(main, args, catch_exceptions=False, env=env)
-
-
-@pytest.fixture()
-def key(tmp_path: Path) -> Path:
-    return generate_keypair(tmp_path / "operator")[0]
-
-
-# ------------------------------------------------------------------------------------ operator config
-def test_config_paths_are_relative_to_the_file_and_the_command_line_wins(tmp_path: Path) -> None:
-    cfg = write(tmp_path / "op.toml", """
-mesh = ["tls/10.0.0.1:7447", "tls/10.0.0.2:7447"]
-swarm = "alpha"
-operator_key = "keys/operator.key"
-timeout_s = 2.5
-scenario = "paper-case-2"
-[tls]
-ca = "pki/ca.pem"
-cert = "pki/operator.pem"
-key = "pki/operator.key"
-[origin]
-lat_deg = 47.0
-lon_deg = 8.0
-alt_m = 400.0
-""")
-    s = read_config(cfg)
-    assert s.endpoints == ("tls/10.0.0.1:7447", "tls/10.0.0.2:7447") and s.swarm == "alpha"
-    assert s.operator_key == tmp_path / "keys/operator.key"
-    assert s.tls is not None and s.tls.ca == str(tmp_path / "pki/ca.pem") and s.tls.mtls is True
-    assert s.origin == (47.0, 8.0, 400.0) and s.scenario == "paper-case-2" and s.timeout_s == 2.5
-    m = s.mesh_config()
-    assert m.mode == "client" and m.connect == s.endpoints and m.tls == s.tls
-    o = load_settings(cfg, mesh=("tcp/127.0.0.1:9",), swarm="beta", timeout_s=1.0)
-    assert o.endpoints == ("tcp/127.0.0.1:9",) and o.swarm == "beta" and o.timeout_s == 1.0
-    assert o.tls == s.tls  # untouched keys keep the file's values
-
-
-def test_defaults_without_a_config() -> None:
-    s = load_settings(None)
-    assert s.endpoints == ("tcp/127.0.0.1:7447",) and s.swarm == "default" and s.operator_key is None
-
-
-@pytest.mark.parametrize(("text", "field"), [
-    ('swarm = "ok"\nmesh_endpoint = "x"\n', "mesh_endpoint"),
-    ("mesh = 7\n", "mesh"),
-    ('[tls]\nca = "a"\nmtls = "yes"\n', "tls.mtls"),
-    ("[origin]\nlat_deg = 95.0\nlon_deg = 8.0\n", "origin.lat_deg"),
-    ("timeout_s = -1\n", "timeout_s"),
-])
-def test_bad_config_names_the_file_and_key(tmp_path: Path, text: str, field: str) -> None:
-    cfg = write(tmp_path / "op.toml", text)
-    with pytest.raises(OperatorError) as err:
-        read_config(cfg)
-    assert str(cfg) in err.value.message and field in err.value.message
-    r = invoke(["status", "--config", str(cfg)])
-    assert r.exit_code == 2 and field in r.stderr
-
-
-def test_bad_swarm_name_is_refused_before_connecting() -> None:
-    r = invoke(["status", "--swarm", "no spaces"])
-    assert r.exit_code == 2 and "invalid swarm name" in r.stderr
 
 
 # ------------------------------------------------------------------------------------ density files
@@ -195,76 +129,3 @@ def test_region_beyond_the_mesh_vertex_cap_is_refused(tmp_path: Path) -> None:
     with pytest.raises(InputError) as err:
         load_plan(write(tmp_path / "m.json", GAUSS), cfg)
     assert err.value.source == "op.toml" and err.value.key == "region.polygon" and "64" in err.value.message
-
-
-# ------------------------------------------------------------------------------------ command line
-@pytest.mark.parametrize("args", [["start"], ["hold", "--all", "--drone", "1"], ["view-angle", "set", "--drone", "1"],
-                                  ["view-angle", "clear"], ["land", "--drone", "0"],
-                                  ["view-angle", "set", "--drone", "1", "--pan-deg", "200"],
-                                  ["status", "--watch", "--json"]])
-def test_usage_errors_exit_2(args: list[str]) -> None:
-    assert invoke(args).exit_code == 2
-
-
-def test_commands_need_the_operator_key() -> None:
-    r = invoke(["start", "--all", "--mesh", f"tcp/127.0.0.1:{free_port()}"])
-    assert r.exit_code == 2 and "operator key" in r.stderr
-
-
-def test_an_unreachable_mesh_exits_4(key: Path, tmp_path: Path) -> None:
-    r = invoke(["start", "--all", "--mesh", f"tcp/127.0.0.1:{free_port()}", "--operator-key", str(key),
-                "--state-file", str(tmp_path / "e.json")])
-    assert r.exit_code == 4 and "cannot reach the mesh" in r.stderr
-
-
-def test_environment_supplies_the_config(tmp_path: Path, key: Path) -> None:
-    cfg = write(tmp_path / "op.toml", 'swarm = "bad name"\n')
-    r = invoke(["status"], env={"PTZCOV_OPERATOR_CONFIG": str(cfg)})
-    assert r.exit_code == 2 and "invalid swarm name" in r.stderr
-
-
-def test_refused_density_file_is_never_published(tmp_path: Path, key: Path) -> None:
-    """Listen on the density key (a peer session the CLI connects to): the refused file sends nothing,
-    the good one afterwards arrives signed, so the listener demonstrably works."""
-    port = free_port()
-    listener = MeshConfig(swarm="unit", mode="peer", listen=(f"tcp/127.0.0.1:{port}",), lease_ms=1000)
-    heard: list[tuple[str, bytes]] = []
-    lock = threading.Lock()
-
-    def on(sample: Any) -> None:
-        with lock:
-            heard.append((str(sample.key_expr), sample.payload.to_bytes()))
-
-    bad = write(tmp_path / "bad.json", {"gaussian": [{"weight": -1.0, "center": [0, 0], "scale": [5, 5]}]})
-    good = write(tmp_path / "good.json", GAUSS)
-    op = write(tmp_path / "op.toml", f"""
-mesh = "tcp/127.0.0.1:{port}"
-swarm = "unit"
-operator_key = "{key}"
-state_file = "epoch.json"
-[origin]
-lat_deg = {ORIGIN[0]}
-lon_deg = {ORIGIN[1]}
-alt_m = {ORIGIN[2]}
-[region]
-polygon = [[-60, -60], [60, -60], [60, 60], [-60, 60]]
-[objective]
-baseline = 1000.0
-""")
-    common = ["--config", str(op)]
-    with open_session(listener) as s:
-        sub = s.declare_subscriber("ptzcov/unit/config/**", on)
-        try:
-            r = invoke(["density", "set", str(bad), *common])
-            assert r.exit_code == 2
-            assert f"{bad}: gaussian[0].weight" in r.stderr and "the drones keep their current map" in r.stderr
-            r = invoke(["density", "set", str(good), "--no-wait", *common])
-            assert r.exit_code == 0, r.output
-            wait_until(lambda: len(heard) >= 1, 5.0)
-        finally:
-            sub.undeclare()
-    assert len(heard) == 1
-    k, data = heard[0]
-    assert k == keys.density_key("unit")
-    msg = verify(data, k, "density", [load_public_key(key.with_suffix(".pub"))])
-    assert isinstance(msg, DensityConfig) and dict(msg.density) == GAUSS and msg.origin == ORIGIN
