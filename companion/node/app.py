@@ -14,8 +14,8 @@ loop with ``AsyncioSink``), then runs, in one TaskGroup:
 * the **zoom worker**: acknowledged zoom commands off the loop;
 * **housekeeping** (1 Hz): status to the operator, mesh-silence watch.
 
-Shutdown (``stop`` set by SIGINT/SIGTERM): if in control, the vehicle is put in its hold mode; the gimbal
-is released; the mesh session and the link are closed.
+Shutdown (``stop`` set by SIGINT/SIGTERM): if in control or taking off (a take-off is not waited for), the
+vehicle is put in its hold mode; the gimbal is released; the mesh session and the link are closed.
 """
 
 from __future__ import annotations
@@ -304,7 +304,7 @@ class CompanionApp:
         """Leave the vehicle holding, release the gimbal, close everything (each step on its own)."""
         was = self.state
         self.state = FlightState.STOPPED
-        if self.link is not None and self.link.in_control:
+        if self.link is not None and (self.link.in_control or was is FlightState.TAKING_OFF):
             try:
                 self.link.hold()
                 log.info("shutdown: vehicle left holding", extra={"event": "shutdown"})
@@ -561,8 +561,24 @@ class CompanionApp:
                 return
             action, arg = item
             self._busy = True
+            task = asyncio.ensure_future(self._do(action, arg))
             try:
-                await self._do(action, arg)
+                stopper = asyncio.ensure_future(stop.wait())
+                try:
+                    await asyncio.wait((task, stopper), return_when=asyncio.FIRST_COMPLETED)
+                finally:
+                    stopper.cancel()
+                if not task.done() and self.state is FlightState.TAKING_OFF:
+                    # a take-off waits, in a thread, up to minutes for its altitude: a stop does not wait for
+                    # it. The shutdown holds the vehicle where it is and closes the link, which ends that
+                    # thread's wait. (Other actions are short and run to their end: a land is sent whole.)
+                    task.cancel()
+                    self._event("interrupted", f"{action}: stopped while taking off")
+                    return
+                await task
+            except asyncio.CancelledError:  # the worker itself cancelled (its TaskGroup failed): the action too
+                task.cancel()
+                raise
             except Exception as exc:
                 self._event("action_failed", f"{action}: {exc}")
                 if self.state is FlightState.TAKING_OFF:

@@ -282,3 +282,39 @@ def test_a_sim_killed_by_sigkill_leaves_no_child_and_the_next_one_starts_on_the_
         assert p.returncode == 0, (tmp_path / "second.err").read_text(errors="replace")[-2000:]
         assert stopped_in < 10.0, stopped_in
     assert "Address already in use" not in (tmp_path / "second.err").read_text(errors="replace")
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(180)
+def test_a_sim_stopped_by_sigterm_while_taking_off_does_not_wait_for_the_take_off(tmp_path: Path) -> None:
+    """SIGTERM while the drones climb (PX4's default take-off speed: half a minute to 40 m): the companions
+    do not wait for their take-offs, they leave their vehicles holding and close their records; the sim
+    exits 0 in seconds (it took 10 s, the companions SIGKILLed one after the other, before: docs/sim.md)."""
+    n = 2
+    run_dir = tmp_path / "run"
+    argv = [sys.executable, "-m", "companion.cli", "sim", "paper-case-1", "--duration", "300", "--no-stop",
+            "--run-dir", str(run_dir), "--base-port", str(free_udp_block(n)), "--local-port-base",
+            str(free_udp_block(n)), "--gcs-port", "0", "--mesh-listen", f"tcp/127.0.0.1:{_free_tcp_port()}"]
+    logs = [run_dir / "logs" / f"drone-{i}.log" for i in (1, 2)]
+
+    def taking_off() -> bool:
+        return all(p.is_file() and '"to": "taking_off"' in p.read_text(errors="replace") for p in logs)
+
+    found: dict[int, str | None] = {}
+    with (tmp_path / "sim.err").open("wb") as err, \
+            started(argv, found, stdout=subprocess.DEVNULL, stderr=err, env={**os.environ, "COLUMNS": "160"}) as p:
+        assert wait_until(lambda: taking_off() or p.poll() is not None, 120.0, 0.1)
+        assert p.poll() is None, (tmp_path / "sim.err").read_text(errors="replace")[-2000:]
+        note(found, descendants(p.pid))
+        time.sleep(1.0)
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGTERM)
+        p.wait(timeout=60)
+        stopped_in = time.monotonic() - t0
+        assert p.returncode == 0, (tmp_path / "sim.err").read_text(errors="replace")[-2000:]
+    assert stopped_in < 6.0, stopped_in
+    for i, log in enumerate(logs, start=1):
+        assert "shutdown: vehicle left holding" in log.read_text(), log
+        events = [json.loads(line) for line in (run_dir / "records" / f"drone-{i}.jsonl").read_text().splitlines()
+                  if '"type":"event"' in line.replace(" ", "")]
+        assert events[-1]["event"] == "stopped" and events[-1]["detail"] == "taking_off", events[-3:]
