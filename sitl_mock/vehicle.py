@@ -321,10 +321,12 @@ class Vehicle:
         if self.px4:
             if b == M.OFFBOARD and t - self._last_sp_time > p["COM_OF_LOSS_T"]:
                 act = _i(p["COM_OBL_RC_ACT"])
+                # an undefined value falls back to Position (failsafe.cpp, fromOffboardLossActParam); 2 is
+                # Stabilized on PX4, flown here as Position (no Stabilized mode in this model)
                 target = {0: "POSCTL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO.RTL", 4: "AUTO.LAND",
-                          5: "AUTO.LOITER"}.get(act)
+                          5: "AUTO.LOITER"}.get(act, None if act in (6, 7) else "POSCTL")
                 self._failsafe_reason = "offboard lost"
-                if target is None:
+                if target is None:  # 6 Terminate, 7 Disarm: motors off
                     self._disarm("offboard lost")
                 else:
                     self.set_mode(target, "offboard setpoints lost")
@@ -885,6 +887,11 @@ class Vehicle:
         name = self._param_name(msg.param_id)
         if name not in self.params.values:
             return
+        if self.px4 and (msg.param_type == REAL32) != (self.params.types[name] == REAL32):
+            # PX4 applies a PARAM_SET only with the parameter's own type (INT32 or REAL32) and answers a
+            # mismatch with a log line, no PARAM_VALUE (mavlink_parameters.cpp, handle_message)
+            self._event(f"param types mismatch param: {name}", 3)
+            return
         value = self.params.decode(name, msg.param_value, msg.param_type)
         if not math.isfinite(value):
             return
@@ -1085,8 +1092,9 @@ class Vehicle:
                                                        int(self.battery * 100))
 
     def _m_autopilot_version(self) -> Any:
-        caps = 2 | 4 | 8 | 128 | 256 | 8192 | 262144
-        caps |= 16 if self.px4 else 131072  # param encoding: PX4 bytewise, ArduPilot C cast
+        # the stacks' own sets: PX4 Mavlink::send_autopilot_capabilities (16: PARAM_ENCODE_BYTEWISE, since
+        # v1.13); ArduPilot GCS_MAVLINK(_Copter)::capabilities declares neither parameter encoding (it casts)
+        caps = 0xECFF if self.px4 else 0xF9EF
         # flight_sw_version: major << 24 | minor << 16 | patch << 8 | 255 (official): PX4 1.15.0, ArduPilot 4.5.7
         sw = (1 << 24) | (15 << 16) | 255 if self.px4 else (4 << 24) | (5 << 16) | (7 << 8) | 255
         return mavlink2.MAVLink_autopilot_version_message(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,

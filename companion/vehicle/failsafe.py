@@ -36,7 +36,8 @@ ARDUPILOT_PARAMS = ("GUID_TIMEOUT", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FENCE_EN
 
 #: COM_OBL_RC_ACT (PX4 v1.14-v1.16; 2 is "Manual" in v1.14's metadata, "Stabilized" from v1.15)
 PX4_OBL_ACTIONS = {
-    0: "switch to Position mode (a pilot on RC must then fly it; without RC PX4 applies its RC-loss action)",
+    0: "switch to Position mode (a pilot on RC must then fly it; with no RC PX4 before PR #26289 hovers in "
+       "Position mode with no one in control, newer PX4 applies NAV_RCL_ACT)",
     1: "switch to Altitude mode (a pilot on RC must then fly it)",
     2: "switch to Stabilized (Manual) mode (a pilot on RC must then fly it)",
     3: "Return to launch",
@@ -145,7 +146,7 @@ def check_px4(params: Mapping[str, float | None]) -> FailsafeReport:
         out.append(
             Finding("refuse", "COM_OF_LOSS_T", None, "not readable: cannot tell when PX4 notices a dead companion")
         )
-    elif loss_t > MAX_SETPOINT_LOSS_TIMEOUT_S:
+    elif not math.isfinite(loss_t) or loss_t > MAX_SETPOINT_LOSS_TIMEOUT_S:
         out.append(
             Finding(
                 "refuse",
@@ -214,7 +215,7 @@ def check_ardupilot(params: Mapping[str, float | None]) -> FailsafeReport:
                 "not readable: cannot tell when GUIDED stops a dead companion's command",
             )
         )
-    elif gt <= 0 or gt > MAX_SETPOINT_LOSS_TIMEOUT_S:
+    elif not math.isfinite(gt) or gt <= 0 or gt > MAX_SETPOINT_LOSS_TIMEOUT_S:
         out.append(
             Finding(
                 "refuse",
@@ -247,14 +248,15 @@ def check_ardupilot(params: Mapping[str, float | None]) -> FailsafeReport:
         )
     else:
         t = f" after {fs_t:g} s" if fs_t is not None else ""
+        level: Level = "ok" if fs in AP_FS_GCS else "warn"
         out.append(
-            Finding("ok", "FS_GCS_ENABLE", fs, f"on ground-station loss{t}: {AP_FS_GCS.get(fs, 'unknown')}")
+            Finding(level, "FS_GCS_ENABLE", fs, f"on ground-station loss{t}: {AP_FS_GCS.get(fs, 'unknown action')}")
         )
     fe, fa = _int(params.get("FENCE_ENABLE")), _int(params.get("FENCE_ACTION"))
     if not fe:
         out.append(Finding("warn", "FENCE_ENABLE", params.get("FENCE_ENABLE"), "no geofence on the autopilot"))
     else:
-        level: Level = "ok" if fa not in (None, 0) else "warn"
+        level = "ok" if fa in AP_FENCE_ACTIONS and fa != 0 else "warn"
         out.append(
             Finding(
                 level,

@@ -180,6 +180,7 @@ class VehicleLink:
         self.receive_stamps = False  # datagrams carry the kernel's arrival time (UDP on Linux; rx_stamps)
         self._rx_realtime_s: float | None = None  # arrival (CLOCK_REALTIME) of the datagram read last
         self._param_encoding: ParamEncoding | None = None
+        self.param_encoding_source = ""  # what decided param_encoding(), for logs and tests
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
@@ -461,7 +462,7 @@ class VehicleLink:
                 raise VehicleLinkError(f"{source}, and {ap.name} has no known parameter encoding")
             source += f"; {ap.name}'s own, by HEARTBEAT.autopilot"
         log.info("parameter encoding: %s (%s)", encoding.value, source)
-        self._param_encoding = encoding
+        self._param_encoding, self.param_encoding_source = encoding, source
         return encoding
 
     def read_params(self, names: Iterable[str], tries: int = 3, timeout_s: float = 0.5) -> dict[str, float | None]:
@@ -474,7 +475,8 @@ class VehicleLink:
             out[name] = None
 
             def is_value(m: Any, n: str = name) -> bool:
-                return bool(m.get_type() == "PARAM_VALUE" and m.param_id == n and m.get_srcSystem() == target)
+                return bool(m.get_type() == "PARAM_VALUE" and m.param_id == n and m.get_srcSystem() == target
+                            and m.get_srcComponent() == self.config.autopilot_component)
 
             w = self.waiters.register(is_value)
             try:

@@ -100,3 +100,16 @@ def test_values_are_shown_as_read() -> None:
     r = check_px4({**PX4_DEFAULTS, "COM_OF_LOSS_T": 1.5, "COM_OBL_RC_ACT": 5})
     text = r.summary()
     assert "COM_OF_LOSS_T = 1.5:" in text and "COM_OBL_RC_ACT = 5:" in text and "5.0" not in text
+
+
+def test_non_finite_setpoint_loss_timeouts_are_refused() -> None:
+    assert [f.param for f in check_px4({**PX4_DEFAULTS, "COM_OF_LOSS_T": float("nan")}).refused] == ["COM_OF_LOSS_T"]
+    assert [f.param for f in check_px4({**PX4_DEFAULTS, "COM_OF_LOSS_T": float("inf")}).refused] == ["COM_OF_LOSS_T"]
+    assert [f.param for f in check_ardupilot({**AP_DEFAULTS, "GUID_TIMEOUT": float("nan")}).refused] == [
+        "GUID_TIMEOUT"
+    ]
+
+
+def test_ardupilot_unknown_actions_are_warned_not_ok() -> None:
+    r = check_ardupilot({**AP_DEFAULTS, "FS_GCS_ENABLE": 99, "FENCE_ACTION": 99})
+    assert {f.param for f in r.warnings} == {"FS_GCS_ENABLE", "FENCE_ACTION"} and not r.refused

@@ -14,7 +14,7 @@ import struct
 
 import pytest
 
-from companion.vehicle import FailsafeConfigError
+from companion.vehicle import FailsafeConfigError, ParamEncoding
 
 from .sitl_fixture import open_link, run_sitl
 
@@ -96,3 +96,33 @@ def test_px4_safe_configuration_is_accepted_with_the_values_read() -> None:
     found = {f.param: f for f in report.findings}
     assert found["COM_OBL_RC_ACT"].level == "ok" and found["COM_OBL_RC_ACT"].value == 5
     assert found["GF_ACTION"].level == "ok" and found["GF_ACTION"].value == 3
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize(("autopilot", "encoding", "decided_by"), [
+    ("px4", ParamEncoding.BYTEWISE, "AUTOPILOT_VERSION capabilities"),  # PX4 declares bit 16 (v1.13 on)
+    ("ardupilot", ParamEncoding.C_CAST, "HEARTBEAT.autopilot"),  # ArduPilot declares neither encoding
+])
+def test_encoding_is_what_the_autopilot_declares_else_its_heartbeat(autopilot: str, encoding: ParamEncoding,
+                                                                   decided_by: str) -> None:
+    with run_sitl(autopilot) as sitl, open_link(sitl) as link:
+        assert link.param_encoding() is encoding
+    assert decided_by in link.param_encoding_source, link.param_encoding_source
+
+
+@pytest.mark.timeout(60)
+def test_px4_applies_a_param_set_only_with_the_parameters_own_type() -> None:
+    """PX4 (mavlink_parameters.cpp, handle_message) ignores a PARAM_SET whose type is not the parameter's:
+    no PARAM_VALUE comes back and the value stays; with the right type and bytewise value it is set."""
+    from companion.vehicle.params import INT32, REAL32, encode_param_value
+
+    with run_sitl("px4") as sitl, open_link(sitl) as link:
+        def param_set(value: float, param_type: int) -> object:
+            link.send("param_set_send", 1, 1, b"COM_OBL_RC_ACT", value, param_type)
+            return link.wait_message(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT",
+                                     1.0)
+
+        assert param_set(5.0, REAL32) is None  # a float for an int32: dropped
+        assert link.read_params(["COM_OBL_RC_ACT"])["COM_OBL_RC_ACT"] == 0
+        assert param_set(encode_param_value("COM_OBL_RC_ACT", 5, INT32, ParamEncoding.BYTEWISE), INT32) is not None
+        assert link.read_params(["COM_OBL_RC_ACT"])["COM_OBL_RC_ACT"] == 5

@@ -46,7 +46,8 @@ def test_px4_offboard_refused_without_stream_then_accepted(vehicle_models: Calla
     assert c.recv("HEARTBEAT", 3, lambda m: m.get_srcComponent() == 1 and m.custom_mode == PX4_OFFBOARD)
 
 
-@pytest.mark.parametrize("action,expected", [(0, PX4_POSCTL), (4, PX4_LAND), (5, PX4_HOLD)])
+# 8: no action PX4 defines, which it flies as Position (failsafe.cpp, fromOffboardLossActParam)
+@pytest.mark.parametrize("action,expected", [(0, PX4_POSCTL), (4, PX4_LAND), (5, PX4_HOLD), (8, PX4_POSCTL)])
 def test_px4_offboard_loss_fallback_timing(vehicle_models: Callable[..., VehicleModel],
                                            mav_factory: Callable[..., MavClient], action: int,
                                            expected: int) -> None:
