@@ -22,7 +22,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +32,7 @@ import pytest
 from companion.record.format import read_records
 from companion.sim.procs import Child
 from tests.e2e.conftest import SPEED, free_tcp_port, free_udp_block
+from tests.harness import ChildProcess, wait_until
 
 SCENARIO = Path(__file__).with_name("faults-3.toml")
 #: vehicle parameters of every fault run: the offboard-loss action the companion's start-up check asks for
@@ -43,17 +43,6 @@ R_AVOID = 20.0
 TRUTH_KEYS = ("t", "x", "y", "z", "vx", "vy", "vz", "yaw_rad", "gimbal_q_vehicle", "focal_mm", "mode", "behaviour",
               "armed", "landed", "setpoint_age_s", "last_setpoint_t", "mode_since", "failsafe",
               "gimbal_joints_deg", "guided_timeout_stop_t", "faults")
-
-
-def wait_for(pred: Callable[[], Any], timeout_s: float, what: str, poll_s: float = 0.2) -> Any:
-    """Poll ``pred`` until it returns something truthy (returned) or fail the test after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
 
 
 class Tracer:
@@ -154,7 +143,7 @@ def ticks(run_dir: Path, drone: int) -> list[dict[str, Any]]:
 class SimProcess:
     """A running ``ptzcov sim`` and how to reach it."""
 
-    proc: subprocess.Popen[str]
+    child: ChildProcess
     run_dir: Path
     endpoint: str
     control_port: int
@@ -199,17 +188,15 @@ def sim_process(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimProcess
             "--control-port", str(control), "--mesh-listen", endpoint, "--run-dir", str(tmp / "run")]
     for p in SITL_PARAMS:
         argv += ["--sitl-param", p]
-    err = (tmp / "sim.stderr").open("w")
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, text=True, start_new_session=True,
-                            env={**os.environ, "COLUMNS": "160"})
-    sim = SimProcess(proc, tmp / "run", endpoint, control, tmp / "operator-epoch.json")
+    child = ChildProcess(argv, "ptzcov-sim", tmp / "sim.log", env={"COLUMNS": "160"})
+    sim = SimProcess(child, tmp / "run", endpoint, control, tmp / "operator-epoch.json")
     try:
         def covering() -> bool:
-            assert proc.poll() is None, (tmp / "sim.stderr").read_text()[-3000:]
+            assert child.alive(), child.tail()
             rows = sim.status()
             return len(rows) == 3 and all(r.get("mode") == "coverage" for r in rows.values())
 
-        wait_for(covering, 90.0, "every drone covering", poll_s=1.0)
+        wait_until(covering, 90.0, 1.0, message="every drone covering")
         sim.cc = ControlClient(control)
         sim.tracer = Tracer(control, 3)
         yield sim
@@ -218,14 +205,7 @@ def sim_process(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimProcess
             sim.tracer.close()
         if sim.cc is not None:
             sim.cc.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)  # the sim stops every child it started, by pid
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        err.close()
+        child.stop(grace_s=30.0)  # the sim stops every child it started, by pid
 
 
 # ---------------------------------------------------------------------------------------- in-process swarm
@@ -270,8 +250,8 @@ class FaultSwarm:
         return child
 
     def wait_modes(self, want: dict[int, str], timeout_s: float) -> None:
-        wait_for(lambda: all(self.mode(i) == m for i, m in want.items()), timeout_s,
-                 f"modes {want} (have { {i: d.mode for i, d in self.swarm.drones.items()} })")
+        wait_until(lambda: all(self.mode(i) == m for i, m in want.items()), timeout_s, 0.2,
+                   message=lambda: f"modes {want} (have { {i: d.mode for i, d in self.swarm.drones.items()} })")
 
 
 def start_fault_swarm(run_dir: Path, autopilot: str = "px4", sitl_params: tuple[str, ...] = SITL_PARAMS,

@@ -9,9 +9,8 @@ from pathlib import Path
 import pytest
 
 from tests.e2e.conftest import run_sim
-from tests.faults.conftest import R_AVOID, SCENARIO, horizontal, start_fault_swarm, stop_fault_swarm, wait_for
-
-pytestmark = pytest.mark.integration
+from tests.faults.conftest import R_AVOID, SCENARIO, horizontal, start_fault_swarm, stop_fault_swarm
+from tests.harness import wait_until
 
 
 @pytest.mark.timeout(180)
@@ -20,8 +19,9 @@ def test_ardupilot_stops_after_guid_timeout_and_stays_guided_when_its_companion_
     try:
         t_kill = fs.sim_time()
         fs.kill(1)
-        tr = wait_for(lambda: (t := fs.truth(1))["guided_timeout_stop_t"] is not None and t, 15.0,
-                      "ArduPilot's GUID_TIMEOUT stop")
+        tr = wait_until(lambda: (t := fs.truth(1))["guided_timeout_stop_t"] is not None and t, 15.0, 0.2,
+                        message="ArduPilot's GUID_TIMEOUT stop")
+        assert tr
         assert 2.9 <= tr["guided_timeout_stop_t"] - tr["last_setpoint_t"] <= 3.5, tr  # GUID_TIMEOUT = 3 s
         time.sleep(3.0)  # 6 simulated seconds: braked and holding
         rows = fs.tracer.since(t_kill)

@@ -23,10 +23,10 @@ from tests.faults.conftest import (
     stop_fault_swarm,
     ticks,
     ticks_on_wall_clock,
-    wait_for,
 )
+from tests.harness import wait_until
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+pytestmark = pytest.mark.timeout(240)
 #: the mesh lease of ptzcov sim's companions and router (wall s)
 LEASE_S = 2.0
 
@@ -49,16 +49,15 @@ def _paused(run: Path, drone: int) -> list[str]:
 
 def test_stuck_gimbal_is_noticed_reported_and_the_drone_covers_with_the_rest(swarm: FaultSwarm) -> None:
     run = swarm.run_dir
-    found = wait_for(lambda: events(run, 2, "gimbal_stuck"), 40.0, "drone 2 to notice its stuck gimbal")
+    found = wait_until(lambda: events(run, 2, "gimbal_stuck"), 40.0, 0.2, message="drone 2 to notice its stuck gimbal")
     detail = found[0]["detail"]
     assert detail.split(" not following")[0] in ("pan", "tilt", "pan, tilt"), detail
     assert detail.endswith("x, y, z"), detail  # what it can still move
-    wait_for(lambda: swarm.swarm.drones[2].link.get("gimbal_stuck") == 1.0, 10.0, "gimbal_stuck in the status")
+    wait_until(lambda: swarm.swarm.drones[2].link.get("gimbal_stuck") == 1.0, 10.0, 0.2, message="gimbal_stuck in the status")
     # the model's gimbal never moved; the companion stopped commanding the stuck axes and kept flying
     joints = {tuple(round(v, 3) for v in row[1]["gimbal_joints_deg"].values()) for row in swarm.tracer.since(0.0)}
     assert len(joints) == 1, joints
-    after = wait_for(lambda: [t for t in ticks(run, 2) if t["t"] > found[0]["t"]][10:], 10.0,
-                     "drone 2 ticks after the notice")
+    after = wait_until(lambda: [t for t in ticks(run, 2) if t["t"] > found[0]["t"]][10:], 10.0, 0.2, message="drone 2 ticks after the notice")
     for ev in events(run, 2, "gimbal_stuck"):  # from each notice on, no rate for the axes it names
         axes = [k for k, name in ((4, "pan"), (5, "tilt")) if name in ev["detail"].split(" not following")[0]]
         assert all(t["cmd"][k] == 0.0 for t in ticks(run, 2) if t["t"] > ev["t"] for k in axes)
@@ -73,12 +72,10 @@ def test_link_blackout_holds_reports_and_resumes_without_disturbing_the_others(s
     others_paused = {i: len(_paused(run, i)) for i in (1, 2)}
     t0 = swarm.sim_time()
     swarm.cc.set_fault(2, blackout_s=5.0)
-    wait_for(lambda: swarm.truth(3)["mode"] == "AUTO.LOITER", 15.0, "PX4's offboard-loss Hold on drone 3")
-    wait_for(lambda: swarm.sim_time() > t0 + 5.0 and swarm.truth(3)["behaviour"] == "offboard", 30.0,
-             "drone 3 back in OFFBOARD after the blackout")
-    wait_for(lambda: swarm.mode(3) == "coverage", 15.0, "drone 3 covering again")
-    wait_for(lambda: [e for e in events(run, 3) if e["event"] == "control"] and events(run, 3, "resumed")[1:],
-             10.0, "drone 3's record: control back, resumed")  # the record is flushed once a second
+    wait_until(lambda: swarm.truth(3)["mode"] == "AUTO.LOITER", 15.0, 0.2, message="PX4's offboard-loss Hold on drone 3")
+    wait_until(lambda: swarm.sim_time() > t0 + 5.0 and swarm.truth(3)["behaviour"] == "offboard", 30.0, 0.2, message="drone 3 back in OFFBOARD after the blackout")
+    wait_until(lambda: swarm.mode(3) == "coverage", 15.0, 0.2, message="drone 3 covering again")
+    wait_until(lambda: [e for e in events(run, 3) if e["event"] == "control"] and events(run, 3, "resumed")[1:], 10.0, 0.2, message="drone 3's record: control back, resumed")  # the record is flushed once a second
     reasons = _paused(run, 3)
     assert any(r in ("telemetry stale", "autopilot link lost") for r in reasons), reasons  # it reported it
     assert any(r.startswith("autopilot failsafe") for r in reasons), reasons
@@ -98,7 +95,7 @@ def test_sigkilled_companion_its_vehicle_holds_the_others_respread_and_it_rejoin
     time.sleep(3.0)  # settle after the previous fault
     t_kill, kill_unix = swarm.sim_time(), time.time()
     swarm.kill(1)
-    wait_for(lambda: swarm.truth(1)["mode"] == "AUTO.LOITER", 10.0, "PX4 Hold after COM_OF_LOSS_T")
+    wait_until(lambda: swarm.truth(1)["mode"] == "AUTO.LOITER", 10.0, 0.2, message="PX4 Hold after COM_OF_LOSS_T")
     tr = swarm.truth(1)
     assert tr["failsafe"] == "offboard lost"
     assert 0.9 <= tr["mode_since"] - tr["last_setpoint_t"] <= 1.5, tr  # COM_OF_LOSS_T = 1 s
@@ -123,12 +120,12 @@ def test_sigkilled_companion_its_vehicle_holds_the_others_respread_and_it_rejoin
     assert counted_before  # the check above is about something that was there
     # restarted, it comes back ready; the operator's start puts it back into the swarm
     swarm.restart(1)
-    wait_for(lambda: swarm.mode(1) == "idle", 45.0, "the restarted companion ready")
+    wait_until(lambda: swarm.mode(1) == "idle", 45.0, 0.2, message="the restarted companion ready")
     t_back = swarm.sim_time()
     res = swarm.swarm.op.command("start", 1, timeout_s=10.0)
     assert res.acks[1].accepted, res
-    wait_for(lambda: swarm.truth(1)["behaviour"] == "offboard", 15.0, "drone 1 back in OFFBOARD")
-    wait_for(lambda: swarm.mode(1) == "coverage", 15.0, "drone 1 covering again")
+    wait_until(lambda: swarm.truth(1)["behaviour"] == "offboard", 15.0, 0.2, message="drone 1 back in OFFBOARD")
+    wait_until(lambda: swarm.mode(1) == "coverage", 15.0, 0.2, message="drone 1 covering again")
     time.sleep(2.0)
     recs = records(run, 1)  # appended: the restarted companion's header, then its ticks
     headers = [k for k, r in enumerate(recs) if r["type"] == "header"]
@@ -143,9 +140,9 @@ def test_gps_loss_the_drone_holds_and_the_others_keep_away_from_its_last_positio
     t0 = swarm.sim_time()
     last_known = swarm.truth(2)
     swarm.cc.set_fault(1, gps_loss=True)
-    wait_for(lambda: "telemetry stale" in _paused(run, 2), 10.0, "drone 2 pausing on its stale position")
+    wait_until(lambda: "telemetry stale" in _paused(run, 2), 10.0, 0.2, message="drone 2 pausing on its stale position")
     paused_at = [e["t"] for e in events(run, 2, "paused") if e["detail"] == "telemetry stale"][-1]
-    wait_for(lambda: swarm.truth(2)["mode"] == "AUTO.LAND", 10.0, "the autopilot's own GPS-loss landing")
+    wait_until(lambda: swarm.truth(2)["mode"] == "AUTO.LAND", 10.0, 0.2, message="the autopilot's own GPS-loss landing")
     time.sleep(5.0)
     rows = swarm.tracer.since(t0)
     # it held: the companion stopped commanding motion at once (no control tick after the pause), and the

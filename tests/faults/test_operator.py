@@ -10,9 +10,10 @@ import time
 
 import pytest
 
-from tests.faults.conftest import R_AVOID, SimProcess, events, horizontal, ticks, wait_for
+from tests.faults.conftest import R_AVOID, SimProcess, events, horizontal, ticks
+from tests.harness import wait_until
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+pytestmark = pytest.mark.timeout(240)
 
 
 def test_status_shows_every_drone_of_the_running_sim(sim_process: SimProcess) -> None:
@@ -35,7 +36,7 @@ def test_hold_is_acknowledged_and_holds_then_start_resumes(sim_process: SimProce
     sim = sim_process
     res = sim.ptzcov("hold", "--drone", "1")
     assert res.returncode == 0 and "accepted" in res.stdout, res.stdout + res.stderr
-    wait_for(lambda: sim.cc.truth(0)["mode"] == "AUTO.LOITER", 10.0, "drone 1 in Hold")
+    wait_until(lambda: sim.cc.truth(0)["mode"] == "AUTO.LOITER", 10.0, 0.2, message="drone 1 in Hold")
     t_hold = sim.sim_time()
     time.sleep(1.0)  # let it brake
     a = sim.cc.truth(0)
@@ -46,8 +47,8 @@ def test_hold_is_acknowledged_and_holds_then_start_resumes(sim_process: SimProce
     assert sim.cc.truth(1)["behaviour"] == "offboard" and sim.cc.truth(2)["behaviour"] == "offboard"
     res = sim.ptzcov("start", "--drone", "1")
     assert res.returncode == 0 and "accepted" in res.stdout, res.stdout + res.stderr
-    wait_for(lambda: sim.cc.truth(0)["behaviour"] == "offboard", 15.0, "drone 1 back in OFFBOARD")
-    wait_for(lambda: sim.status().get(1, {}).get("mode") == "coverage", 20.0, "drone 1 covering again")
+    wait_until(lambda: sim.cc.truth(0)["behaviour"] == "offboard", 15.0, 0.2, message="drone 1 back in OFFBOARD")
+    wait_until(lambda: sim.status().get(1, {}).get("mode") == "coverage", 20.0, 0.2, message="drone 1 covering again")
     assert any(e["detail"].startswith("holding") for e in events(sim.run_dir, 1, "state"))
     assert sim.sim_time() > t_hold
 
@@ -57,7 +58,7 @@ def test_pilot_takeover_takes_the_drone_out_until_the_operator_starts_it(sim_pro
     res = sim.cc.pilot_mode(0, "POSCTL")
     assert res["result"] == 0, res
     t_over = sim.sim_time()
-    wait_for(lambda: sim.status().get(1, {}).get("mode") == "taken_over", 15.0, "drone 1 taken over")
+    wait_until(lambda: sim.status().get(1, {}).get("mode") == "taken_over", 15.0, 0.2, message="drone 1 taken over")
     time.sleep(4.0)  # 8 simulated seconds: it must not switch back, nor stream, on its own
     tr = sim.cc.truth(0)
     assert tr["mode"] == "POSCTL", tr["mode"]
@@ -73,8 +74,8 @@ def test_pilot_takeover_takes_the_drone_out_until_the_operator_starts_it(sim_pro
     assert not [t for t in ticks(sim.run_dir, 1) if t["t"] > taken[-1]["t"] + 0.3]
     res = sim.ptzcov("start", "--drone", "1")
     assert res.returncode == 0 and "accepted" in res.stdout, res.stdout + res.stderr
-    wait_for(lambda: sim.cc.truth(0)["behaviour"] == "offboard", 15.0, "drone 1 back in OFFBOARD")
-    wait_for(lambda: sim.status().get(1, {}).get("mode") == "coverage", 20.0, "drone 1 covering again")
+    wait_until(lambda: sim.cc.truth(0)["behaviour"] == "offboard", 15.0, 0.2, message="drone 1 back in OFFBOARD")
+    wait_until(lambda: sim.status().get(1, {}).get("mode") == "coverage", 20.0, 0.2, message="drone 1 covering again")
 
 
 def test_land_and_rtl_are_acknowledged_and_staggered_in_altitude(sim_process: SimProcess) -> None:
@@ -90,7 +91,7 @@ def test_land_and_rtl_are_acknowledged_and_staggered_in_altitude(sim_process: Si
         back = t3["landed"] or (t3["mode"] == "AUTO.RTL" and math.hypot(t3["x"] - home_3[0], t3["y"] - home_3[1]) < 3)
         return back and sim.cc.truth(0)["landed"] and sim.cc.truth(1)["landed"]
 
-    wait_for(done, 120.0, "drones 1, 2 landed and drone 3 home", poll_s=0.5)
+    wait_until(done, 120.0, 0.5, message="drones 1, 2 landed and drone 3 home")
     rows = sim.rows_since(t_cmd)
     # each drone went to its own altitude (base 20 m + 5 m per rank; RTL above RTL_RETURN_ALT = 30 m) before
     # its autopilot took over

@@ -7,16 +7,16 @@ import socket
 import statistics
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from companion.sim.configs import to_toml
-from companion.sim.procs import Child, free_port, free_udp_block, python_argv, stop_all
+from companion.sim.procs import free_port, python_argv
+from tests.harness import ChildProcess, start_vehicle_model, wait_until
+from tests.harness.proc import stop_all
 from tests.node.helpers import good_config
-
-pytestmark = pytest.mark.integration
 
 
 def test_bad_config_exits_before_any_mavlink_traffic(tmp_path: Path) -> None:
@@ -41,19 +41,15 @@ def stack(tmp_path: Path) -> Iterator[dict]:
     from mesh import MeshConfig, OperatorClient, load_private_key
     from mesh.signing import generate_keypair
 
-    children: list[Child] = []
+    children: list[ChildProcess] = []
     op = None
     try:
-        vport, control, mesh_port = free_udp_block(1), free_udp_block(1), free_port()
-        sitl = Child("sitl", python_argv("-m", "sitl_mock", "--instances", "1", "--base-port", str(vport),
-                                         "--local-port-base", "0", "--gcs-port", "0", "--control-port",
-                                         str(control), "--speed", "2", "--param", "MPC_TKO_SPEED=3"),
-                     tmp_path / "sitl.log", stdout_pipe=True)
-        children.append(sitl)
-        sitl.wait_ready("READY", 30)
+        sitl = start_vehicle_model(params={"MPC_TKO_SPEED": 3}, speed=2, local_port_base=0,
+                                   log_path=tmp_path / "sitl.log")
+        children.append(sitl.child)
+        vport, control, mesh_port = sitl.port, sitl.control_port, free_port()
         endpoint = f"tcp/127.0.0.1:{mesh_port}"
-        router = Child("router", python_argv("-m", "mesh.router", "--listen", endpoint), tmp_path / "router.log",
-                       stdout_pipe=True)
+        router = ChildProcess(python_argv("-m", "mesh.router", "--listen", endpoint), "router", tmp_path / "router.log")
         children.append(router)
         router.wait_ready("READY", 30)
         key, pub = generate_keypair(tmp_path / "operator")
@@ -65,8 +61,8 @@ def stack(tmp_path: Path) -> Iterator[dict]:
         )
         cfg_path = tmp_path / "drone.toml"
         cfg_path.write_text(to_toml(doc))
-        comp = Child("companion", python_argv("-m", "companion.cli", "companion", "--config", str(cfg_path)),
-                     tmp_path / "companion.log")
+        comp = ChildProcess(python_argv("-m", "companion.cli", "companion", "--config", str(cfg_path)), "companion",
+                            tmp_path / "companion.log")
         children.append(comp)
         op = OperatorClient(MeshConfig(swarm="t", mode="client", connect=(endpoint,), time_scale=2.0),
                             load_private_key(key)).open()
@@ -78,21 +74,12 @@ def stack(tmp_path: Path) -> Iterator[dict]:
         stop_all([c for c in children if c.name != "companion"])
 
 
-def _wait(pred: Callable[[], object], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.2)
-    return False
-
-
 @pytest.mark.timeout(120)
 def test_start_cover_refuse_bad_map_and_shut_down_holding(stack: dict) -> None:
     from sitl_mock.control import ControlClient
 
     op, comp = stack["op"], stack["companion"]
-    assert _wait(lambda: 1 in op.alive_ids(timeout_s=0.3), 30), comp.tail()
+    wait_until(lambda: 1 in op.alive_ids(timeout_s=0.3), 30, 0.2, message=lambda: comp.tail())
     region = [(-200.0, -200.0), (200.0, -200.0), (200.0, 200.0), (-200.0, 200.0)]
     origin = (47.397742, 8.545594, 488.0)
     op.publish_density(region=region, density={"gaussian": [{"weight": 1.0, "center": [30.0, 0.0],
@@ -101,9 +88,9 @@ def test_start_cover_refuse_bad_map_and_shut_down_holding(stack: dict) -> None:
     res = op.command("start", 1, timeout_s=10.0)
     assert res.acks and res.acks[1].accepted, res
     with ControlClient(stack["control"]) as cc:
-        assert _wait(lambda: cc.truth(0)["z"] > 11.0 and cc.truth(0)["behaviour"] == "offboard", 60), comp.tail()
+        wait_until(lambda: cc.truth(0)["z"] > 11.0 and cc.truth(0)["behaviour"] == "offboard", 60, 0.2, message=lambda: comp.tail())
         x0 = cc.truth(0)["x"]
-        assert _wait(lambda: cc.truth(0)["x"] > x0 + 3.0, 30), comp.tail()  # flies towards the density at x = 30
+        wait_until(lambda: cc.truth(0)["x"] > x0 + 3.0, 30, 0.2, message=lambda: comp.tail())  # flies towards the density at x = 30
         # a map the engine refuses (zero scale) leaves the previous one in force: it keeps covering
         op.publish_density(region=region, density={"gaussian": [{"weight": 1.0, "center": [0.0, 0.0],
                                                                  "scale": [0.0, 20.0]}]},
