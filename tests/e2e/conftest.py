@@ -5,15 +5,13 @@ the test stops the sim (SIGTERM, then SIGKILL) if it overruns."""
 from __future__ import annotations
 
 import json
-import os
-import signal
 import socket
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 from companion.sim.procs import free_udp_block
+from tests.harness import ChildProcess
 
 __all__ = ["SPEED", "free_tcp_port", "free_udp_block", "run_sim", "run_sim_process"]
 
@@ -38,7 +36,7 @@ def run_sim(scenario: str, run_dir: Path, *extra: str, duration_s: float = 150.0
 
 def run_sim_process(scenario: str, run_dir: Path, *extra: str, duration_s: float = 150.0,
                     timeout_s: float = 170.0, speed: float = SPEED, n: int = 4) -> tuple[int, str, str]:
-    """``ptzcov sim SCENARIO --json`` on free ports: its exit status, stdout and stderr."""
+    """``ptzcov sim SCENARIO --json`` on free ports: its exit status, stdout, and its log (stdout and stderr)."""
     base, local = free_udp_block(n), free_udp_block(n)
     argv = [sys.executable, "-m", "companion.cli", "sim", scenario, "--json", "--speed", f"{speed:g}",
             "--base-port", str(base), "--local-port-base", str(local), "--gcs-port", "0",
@@ -46,20 +44,6 @@ def run_sim_process(scenario: str, run_dir: Path, *extra: str, duration_s: float
             "--duration", f"{duration_s:g}", *extra]
     if "ardupilot" not in extra:
         argv += ["--sitl-param", "MPC_TKO_SPEED=3"]  # PX4's take-off climb rate (ArduPilot: WPNAV_SPEED_UP)
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "COLUMNS": "160"})
-    try:
-        out, err = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGTERM)  # the sim stops every child it started
-        try:
-            out, err = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, err = proc.communicate()
-        raise AssertionError(f"ptzcov sim overran {timeout_s} s: {err[-2000:]}") from None
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    return proc.returncode, out, err
+    child = ChildProcess(argv, "ptzcov-sim", run_dir.with_name(f"{run_dir.name}.log"), env={"COLUMNS": "160"})
+    code = child.wait_exit(timeout_s, grace_s=20.0)  # on an overrun: the sim stops every child it started
+    return code, "\n".join(child.snapshot()), child.log_path.read_text(errors="replace")

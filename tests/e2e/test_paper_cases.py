@@ -11,8 +11,6 @@ import pytest
 
 from tests.e2e.conftest import run_sim
 
-pytestmark = pytest.mark.integration
-
 
 def _common(data: dict, target: float) -> None:
     assert data["mode"] == "full"

@@ -163,6 +163,18 @@ class ChildProcess:
         except OSError:
             return ""
 
+    def wait_exit(self, timeout_s: float, grace_s: float = 30.0) -> int:
+        """Wait for the child to exit on its own and return its exit code; if it overruns ``timeout_s``,
+        stop it (SIGTERM, ``grace_s``, SIGKILL) and raise an ``AssertionError`` with its log's tail."""
+        try:
+            code = self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.stop(grace_s)
+            raise AssertionError(f"{self.name} (pid {self.pid}) overran {timeout_s:g} s (log {self.log_path}):\n"
+                                 f"{self.tail()}") from None
+        self.stop()  # closes the pipes, joins the reader: every stdout line is in ``lines``
+        return code
+
     # ------------------------------------------------------------------------------------------ stop
     def send_signal(self, sig: int) -> None:
         if self.alive():

@@ -6,19 +6,14 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
-import signal
-import subprocess
-import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
 
-from tests.e2e.conftest import free_tcp_port, free_udp_block
+from tests.e2e.conftest import run_sim
 
 # Part of the default run (and so of CI) since issue 9 cut the companion's cost; `pytest -m scale` runs it alone.
-pytestmark = [pytest.mark.integration, pytest.mark.scale]
+pytestmark = pytest.mark.scale
 
 ROOT = Path(__file__).resolve().parents[2]
 DRONES = 32
@@ -34,32 +29,6 @@ def _grid_scenario(n: int) -> str:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return str(module.grid_scenario(n, altitude_m=15.0))
-
-
-def _run_sim(scenario: Path, run_dir: Path, timeout_s: float) -> dict[str, Any]:
-    argv = [sys.executable, "-m", "companion.cli", "sim", str(scenario), "--json", "--no-stop",
-            "--duration", f"{SIM_S:g}", "--speed", f"{SPEED:g}", "--base-port", str(free_udp_block(DRONES)),
-            "--local-port-base", str(free_udp_block(DRONES)), "--gcs-port", "0",
-            "--mesh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--run-dir", str(run_dir),
-            "--sitl-param", "MPC_TKO_SPEED=3"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            env={**os.environ, "COLUMNS": "160", "OPENBLAS_NUM_THREADS": "1"})
-    try:
-        out, err = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGTERM)  # the sim stops every child it started, by pid
-        try:
-            out, err = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, err = proc.communicate()
-        raise AssertionError(f"ptzcov sim with {DRONES} drones overran {timeout_s:g} s: {err[-2000:]}") from None
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, f"ptzcov sim failed ({proc.returncode}): {err[-3000:]}"
-    return dict(json.loads(out))
 
 
 def _covering_ticks(record: Path) -> list[float]:
@@ -78,7 +47,8 @@ def _covering_ticks(record: Path) -> list[float]:
 def test_32_drone_swarm_covers_safely(tmp_path: Path) -> None:
     scenario = tmp_path / "grid-32.toml"
     scenario.write_text(_grid_scenario(DRONES), encoding="utf-8")
-    summary = _run_sim(scenario, tmp_path / "run", timeout_s=190.0)
+    summary = run_sim(str(scenario), tmp_path / "run", "--no-stop", duration_s=SIM_S, timeout_s=190.0, speed=SPEED,
+                      n=DRONES)
 
     drones = summary["drones"]
     assert len(drones) == DRONES
