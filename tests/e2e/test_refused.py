@@ -12,8 +12,6 @@ from companion.record.format import read_records
 
 from .conftest import run_sim_process
 
-pytestmark = [pytest.mark.integration]
-
 
 @pytest.mark.timeout(120)
 def test_no_drone_flies_when_every_vehicle_disarms_on_offboard_loss(tmp_path: Path) -> None:
