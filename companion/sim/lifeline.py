@@ -47,7 +47,7 @@ from collections.abc import Sequence
 MODULE = "companion.sim.lifeline"
 #: seconds from the parent's end (for a ``last`` child: from the others' end) to the child being killed if
 #: SIGTERM did not end it
-GRACE_S = 3
+GRACE_S = 4
 #: the exit status of a child ended by the watcher's own backstop (the parent is gone: nobody reads it)
 _BACKSTOP_EXIT = 128 + signal.SIGALRM
 
