@@ -49,3 +49,23 @@ def test_port_blocks_lie_below_the_ephemeral_range_and_never_overlap() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # port 0: the kernel's pick
         s.bind(("127.0.0.1", 0))
         assert not any(s.getsockname()[1] in b for b in blocks)
+
+
+def test_wait_ready_skips_other_lines_and_a_child_that_dies_first_fails_with_its_log(tmp_path: Path) -> None:
+    """What the sim waits for of its vehicle model, router and companions: the READY line, whatever comes
+    before it; a child that exits first fails at once with its exit code and the log's tail."""
+    from companion.sim.procs import ProcessError, stop_all
+
+    ok = Child("ok", python_argv("-c", "import time; print('hello'); print('READY 7', flush=True); time.sleep(30)"),
+               tmp_path / "ok.log", stdout_pipe=True)
+    bad = Child("bad", python_argv("-c", "import sys; print('starting'); sys.exit('no ports today')"),
+                tmp_path / "bad.log", stdout_pipe=True)
+    try:
+        assert ok.wait_ready("READY", 20) == "READY 7"
+        t0 = time.monotonic()
+        with pytest.raises(ProcessError, match=r"(?s)bad did not print 'READY'.*exit 1.*no ports today"):
+            bad.wait_ready("READY", 20)
+        assert time.monotonic() - t0 < 10
+    finally:
+        stop_all([ok, bad], grace_s=2.0)
+    assert not ok.alive() and not bad.alive()
