@@ -327,6 +327,8 @@ class Swarm:
             if want <= alive and want <= ready:
                 return
             time.sleep(0.2)
+        if self.stop_event.is_set():
+            raise ProcessError("stopped during start-up (SIGTERM), before every companion was ready")
         raise ProcessError(f"companions not ready within {self.o.start_timeout_s:g} s: "
                            f"{ {i: d.mode for i, d in self.drones.items()} }")
 
