@@ -36,6 +36,12 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.integration)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _child_logs(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """The logs of children started without a ``log_path`` go to this session's temporary directory."""
+    proc.LOG_DIR = tmp_path_factory.mktemp("children")
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item: pytest.Item) -> None:
     _first_child[item.nodeid] = len(proc.STARTED)

@@ -24,6 +24,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 #: every child started by this process, oldest first (the root conftest shows the failed test's ones)
 STARTED: list[ChildProcess] = []
+#: where a child's log goes when no ``log_path`` is given (the root conftest points it into pytest's
+#: temporary directory of the session, which keeps the last three runs); None: the system's temporary one
+LOG_DIR: Path | None = None
 
 
 def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
@@ -44,7 +47,7 @@ class ChildProcess:
         self.argv = [str(a) for a in argv]
         self.name = name or Path(self.argv[0]).name
         if log_path is None:
-            fd, tmp = tempfile.mkstemp(prefix=f"{self.name}-", suffix=".log")
+            fd, tmp = tempfile.mkstemp(prefix=f"{self.name}-", suffix=".log", dir=LOG_DIR)
             os.close(fd)
             log_path = Path(tmp)
         self.log_path = log_path
