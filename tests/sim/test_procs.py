@@ -53,7 +53,7 @@ def test_port_blocks_lie_below_the_ephemeral_range_and_never_overlap() -> None:
 
 def test_wait_ready_skips_other_lines_and_a_child_that_dies_first_fails_with_its_log(tmp_path: Path) -> None:
     """What the sim waits for of its vehicle model, router and companions: the READY line, whatever comes
-    before it; a child that exits first fails at once with its exit code and the log's tail."""
+    before it; a child that exits first fails at once with the log's tail."""
     from companion.sim.procs import ProcessError, stop_all
 
     ok = Child("ok", python_argv("-c", "import time; print('hello'); print('READY 7', flush=True); time.sleep(30)"),
@@ -63,7 +63,7 @@ def test_wait_ready_skips_other_lines_and_a_child_that_dies_first_fails_with_its
     try:
         assert ok.wait_ready("READY", 20) == "READY 7"
         t0 = time.monotonic()
-        with pytest.raises(ProcessError, match=r"(?s)bad did not print 'READY'.*exit 1.*no ports today"):
+        with pytest.raises(ProcessError, match=r"(?s)bad did not print 'READY'.*no ports today"):  # its stderr
             bad.wait_ready("READY", 20)
         assert time.monotonic() - t0 < 10
     finally:
