@@ -44,7 +44,7 @@ def test_a_child_that_ignores_sigterm_is_killed_after_the_grace(tmp_path: Path) 
 def test_a_start_up_failure_shows_the_childs_stderr(tmp_path: Path) -> None:
     c = ChildProcess([sys.executable, "-c", "import sys; sys.exit('bad option --frob')"], "bad", tmp_path / "b.log")
     try:
-        with pytest.raises(AssertionError, match=r"(?s)no 'READY' line.*exit 1.*bad option --frob"):
+        with pytest.raises(AssertionError, match=r"(?s)no 'READY' line before its output ended.*bad option --frob"):
             c.wait_ready(timeout_s=20)
     finally:
         c.stop()

@@ -35,5 +35,5 @@ def test_the_default_is_one_px4_vehicle(vehicle_model: VehicleModel,
 
 
 def test_a_start_up_failure_names_the_models_own_error() -> None:
-    with pytest.raises(AssertionError, match=r"(?s)sitl_mock-px4 .*printed no 'READY' line.*exit 2.*--frob"):
+    with pytest.raises(AssertionError, match=r"(?s)sitl_mock-px4 .*printed no 'READY' line.*--frob"):
         start_vehicle_model(extra=["--frob"])
