@@ -15,10 +15,7 @@ import struct
 import pytest
 
 from companion.vehicle import FailsafeConfigError, ParamEncoding
-
-from .sitl_fixture import open_link, run_sitl
-
-pytestmark = pytest.mark.integration
+from tests.harness import open_link, start_vehicle_model
 
 #: an int32 whose bytes, read as a float, are 5.0: a decoder that took the float as it came (or guessed the
 #: encoding from the float's size) would read Hold (5) and accept it; the value PX4 holds is no action at all
@@ -30,15 +27,11 @@ def _names_value(message: str, name: str, value: int) -> bool:
     return re.search(rf"\b{name} = {value}(?![\d.])", message) is not None
 
 
-def _params(**values: float) -> list[str]:
-    return [arg for name, v in values.items() for arg in ("--param", f"{name}={v!r}")]
-
-
 @pytest.mark.timeout(60)
 def test_px4_integer_parameters_are_read_as_the_vehicle_holds_them() -> None:
     """Bytewise int32s decode to the integers themselves, floats stay floats."""
-    extra = _params(COM_OBL_RC_ACT=5, GF_ACTION=3, COM_DL_LOSS_T=HOLD_AS_FLOAT_BITS, COM_OF_LOSS_T=0.75)
-    with run_sitl("px4", *extra) as sitl, open_link(sitl) as link:
+    extra = dict(COM_OBL_RC_ACT=5, GF_ACTION=3, COM_DL_LOSS_T=HOLD_AS_FLOAT_BITS, COM_OF_LOSS_T=0.75)
+    with start_vehicle_model("px4", params=extra) as sitl, open_link(sitl) as link:
         got = link.read_params(["COM_OBL_RC_ACT", "GF_ACTION", "COM_DL_LOSS_T", "COM_OF_LOSS_T", "NO_SUCH_P"])
     assert got["COM_OBL_RC_ACT"] == 5
     assert got["GF_ACTION"] == 3
@@ -50,8 +43,8 @@ def test_px4_integer_parameters_are_read_as_the_vehicle_holds_them() -> None:
 @pytest.mark.timeout(60)
 def test_ardupilot_integer_parameters_are_read_as_the_vehicle_holds_them() -> None:
     """ArduPilot casts integers to float: INT8, INT16 and INT32 all read back as the integers."""
-    extra = _params(FS_GCS_ENABLE=5, FENCE_ENABLE=1, FENCE_ACTION=4, LAND_SPEED=75, RTL_ALT=2500)
-    with run_sitl("ardupilot", *extra) as sitl, open_link(sitl) as link:
+    extra = dict(FS_GCS_ENABLE=5, FENCE_ENABLE=1, FENCE_ACTION=4, LAND_SPEED=75, RTL_ALT=2500)
+    with start_vehicle_model("ardupilot", params=extra) as sitl, open_link(sitl) as link:
         got = link.read_params(["FS_GCS_ENABLE", "FENCE_ENABLE", "FENCE_ACTION", "LAND_SPEED", "RTL_ALT"])
     assert got == {"FS_GCS_ENABLE": 5, "FENCE_ENABLE": 1, "FENCE_ACTION": 4, "LAND_SPEED": 75, "RTL_ALT": 2500}
 
@@ -70,7 +63,7 @@ def test_ardupilot_integer_parameters_are_read_as_the_vehicle_holds_them() -> No
 def test_px4_dangerous_failsafe_values_are_refused_by_name_and_value(name: str, value: int) -> None:
     safe = {"COM_OBL_RC_ACT": 5, "GF_ACTION": 3, "GF_MAX_HOR_DIST": 500}
     safe[name] = value
-    with run_sitl("px4", *_params(**safe)) as sitl, open_link(sitl) as link, \
+    with start_vehicle_model("px4", params=safe) as sitl, open_link(sitl) as link, \
             pytest.raises(FailsafeConfigError) as err:
         link.check_failsafe()
     assert _names_value(str(err.value), name, value), str(err.value)
@@ -78,7 +71,7 @@ def test_px4_dangerous_failsafe_values_are_refused_by_name_and_value(name: str, 
 
 @pytest.mark.timeout(60)
 def test_px4_refusal_lists_every_refused_parameter() -> None:
-    with run_sitl("px4", *_params(COM_OBL_RC_ACT=7, GF_ACTION=4, GF_MAX_HOR_DIST=500)) as sitl, \
+    with start_vehicle_model("px4", params=dict(COM_OBL_RC_ACT=7, GF_ACTION=4, GF_MAX_HOR_DIST=500)) as sitl, \
             open_link(sitl) as link, pytest.raises(FailsafeConfigError) as err:
         link.check_failsafe()
     message = str(err.value)
@@ -89,7 +82,7 @@ def test_px4_refusal_lists_every_refused_parameter() -> None:
 @pytest.mark.timeout(60)
 def test_px4_safe_configuration_is_accepted_with_the_values_read() -> None:
     """Hold on offboard loss and Return on a fence breach: nothing refused, nothing warned about them."""
-    with run_sitl("px4", *_params(COM_OBL_RC_ACT=5, GF_ACTION=3, GF_MAX_HOR_DIST=500)) as sitl, \
+    with start_vehicle_model("px4", params=dict(COM_OBL_RC_ACT=5, GF_ACTION=3, GF_MAX_HOR_DIST=500)) as sitl, \
             open_link(sitl) as link:
         report = link.check_failsafe()
     assert not report.refused
@@ -105,7 +98,7 @@ def test_px4_safe_configuration_is_accepted_with_the_values_read() -> None:
 ])
 def test_encoding_is_what_the_autopilot_declares_else_its_heartbeat(autopilot: str, encoding: ParamEncoding,
                                                                    decided_by: str) -> None:
-    with run_sitl(autopilot) as sitl, open_link(sitl) as link:
+    with start_vehicle_model(autopilot) as sitl, open_link(sitl) as link:
         assert link.param_encoding() is encoding
     assert decided_by in link.param_encoding_source, link.param_encoding_source
 
@@ -116,7 +109,7 @@ def test_px4_applies_a_param_set_only_with_the_parameters_own_type() -> None:
     no PARAM_VALUE comes back and the value stays; with the right type and bytewise value it is set."""
     from companion.vehicle.params import INT32, REAL32, encode_param_value
 
-    with run_sitl("px4") as sitl, open_link(sitl) as link:
+    with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
         def param_set(value: float, param_type: int) -> object:
             link.send("param_set_send", 1, 1, b"COM_OBL_RC_ACT", value, param_type)
             return link.wait_message(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT",
