@@ -40,10 +40,11 @@ def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
 
 
 class ChildProcess:
-    """One started process: ``argv``, its pid, its stdout lines, and a log file of its stdout and stderr."""
+    """One started process: ``argv``, its pid, its stdout lines, and a log file of its stdout and stderr.
+    ``pass_fds``: file descriptors the child inherits, under the same numbers (``Popen``'s)."""
 
     def __init__(self, argv: Sequence[str], name: str | None = None, log_path: Path | None = None,
-                 env: dict[str, str] | None = None, cwd: Path = REPO) -> None:
+                 env: dict[str, str] | None = None, cwd: Path = REPO, pass_fds: Sequence[int] = ()) -> None:
         self.argv = [str(a) for a in argv]
         self.name = name or Path(self.argv[0]).name
         if log_path is None:
@@ -58,7 +59,7 @@ class ChildProcess:
         self._cond = threading.Condition()
         self._eof = False
         self.proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
-                                     env=child_env(env), cwd=cwd)
+                                     env=child_env(env), cwd=cwd, pass_fds=tuple(pass_fds))
         STARTED.append(self)
         self._reader = threading.Thread(target=self._read, name=f"stdout-{self.name}", daemon=True)
         self._reader.start()
@@ -183,6 +184,13 @@ class ChildProcess:
         if self.alive():
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.pid, sig)
+
+    def kill(self, timeout_s: float = 10.0) -> int:
+        """SIGKILL by pid (no shutdown of its own: what a crash or the OOM killer does to it) and wait up to
+        ``timeout_s`` for it to be reaped; returns its exit code. Its output stays readable: ``stop``
+        closes the pipes and the log."""
+        self.send_signal(signal.SIGKILL)
+        return self.proc.wait(timeout=timeout_s)
 
     def stop(self, grace_s: float = 5.0, sig: int = signal.SIGTERM) -> int | None:
         """``sig`` (SIGTERM) by pid, wait ``grace_s``, then SIGKILL; returns the exit code."""

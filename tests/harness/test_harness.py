@@ -1,7 +1,8 @@
-"""The harness itself: a child's lines, its log on failure, stop by pid, and ``wait_until``'s message."""
+"""The harness itself: a child's lines, its log on failure, stop and kill by pid, passed fds, and ``wait_until``'s message."""
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -39,6 +40,28 @@ def test_a_child_that_ignores_sigterm_is_killed_after_the_grace(tmp_path: Path) 
         assert time.monotonic() - t0 < 5
     finally:
         c.stop()
+
+
+def test_kill_is_sigkill_by_pid_and_pass_fds_hands_the_child_an_fd(tmp_path: Path) -> None:
+    r, w = os.pipe()
+    code = ("import os, signal, sys, time\n"
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+            "os.write(int(sys.argv[1]), b'fd ok'); os.close(int(sys.argv[1]))\n"
+            "print('READY', flush=True)\n"
+            "time.sleep(60)\n")
+    c = ChildProcess([sys.executable, "-c", code, str(w)], "killed", tmp_path / "k.log", pass_fds=[w])
+    try:
+        os.close(w)
+        c.wait_ready(timeout_s=20)
+        assert os.read(r, 16) == b"fd ok"  # written before READY
+        t0 = time.monotonic()
+        assert c.kill() == -signal.SIGKILL  # deaf to SIGTERM: no grace period waited out
+        assert time.monotonic() - t0 < 5 and not c.alive()
+        assert c.snapshot() == ["READY"]  # its output still there
+    finally:
+        c.stop()
+        os.close(r)
+    assert c.stop() == -signal.SIGKILL and c.kill() == -signal.SIGKILL  # again: a no-op
 
 
 def test_a_start_up_failure_shows_the_childs_stderr(tmp_path: Path) -> None:
