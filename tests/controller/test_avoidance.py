@@ -130,3 +130,19 @@ def test_late_ticks_break_separation_unless_the_barrier_plans_over_the_recent_wo
     (saturated 32-drone sims came to 13 m of each other with r = 20 m when it passed dt)."""
     assert _closest_approach_with_irregular_ticks(plan_over_recent_worst=False) < 30.0
     assert _closest_approach_with_irregular_ticks(plan_over_recent_worst=True) > 30.0
+
+
+def test_barrier_with_a_coincident_neighbour_allows_only_motion_along_the_ignored_axis() -> None:
+    """No line of sight to a neighbour at the same place: horizontal avoidance keeps only the vertical
+    part of the command, 3-D avoidance stops."""
+    from companion.coverage.avoidance import NeighbourPosition, apply_barrier
+
+    own = np.array([5.0, 5.0, 30.0])
+    here = [NeighbourPosition(np.array([5.0, 5.0, 40.0]))]  # above: coincident horizontally
+    v, changed = apply_barrier(np.array([1.0, -2.0, 0.5]), own, here, 10.0, "horizontal", 0.1, 1.0)
+    assert changed and v.tolist() == [0.0, 0.0, 0.5]
+    same = [NeighbourPosition(own.copy())]
+    v, changed = apply_barrier(np.array([1.0, 0.0, 0.5]), own, same, 10.0, "3d", 0.1, 1.0)
+    assert changed and not v.any()
+    v, changed = apply_barrier(np.zeros(3), own, same, 10.0, "3d", 0.1, 1.0)
+    assert not changed and not v.any()  # nothing to take away
