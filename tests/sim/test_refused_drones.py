@@ -164,3 +164,16 @@ def test_sim_exits_3_with_every_drone_refused_in_the_table_and_the_summary(tmp_p
                                                                            (2, "refused", REASON)]
     assert json.loads((run_dir / "summary.json").read_text()) == data
     assert "no drone could fly" in result.stderr and REASON in result.stderr
+    without_json = CliRunner().invoke(sim_command, ["paper-case-1", "--run-dir", str(run_dir)])
+    assert without_json.exit_code == 3 and without_json.stdout == ""  # the summary goes to summary.json only
+
+
+def test_sim_that_fails_otherwise_exits_1_naming_the_failure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    class Failing(Swarm):
+        def run(self) -> Any:
+            raise ProcessError("companion-1 died (exit 1): Traceback")
+
+    monkeypatch.setattr(swarm_module, "Swarm", Failing)
+    result = CliRunner().invoke(sim_command, ["paper-case-1", "--json", "--run-dir", str(tmp_path / "run")])
+    assert result.exit_code == 1 and result.stdout == ""
+    assert "ptzcov sim failed: companion-1 died" in result.stderr
