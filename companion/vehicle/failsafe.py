@@ -34,7 +34,7 @@ MAX_SETPOINT_LOSS_TIMEOUT_S = 5.0
 PX4_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST")
 ARDUPILOT_PARAMS = ("GUID_TIMEOUT", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FENCE_ENABLE", "FENCE_ACTION")
 
-#: COM_OBL_RC_ACT (PX4 v1.14-v1.16; 2 is "Manual" in v1.14's metadata, "Stabilized" from v1.15)
+#: COM_OBL_RC_ACT (PX4 v1.14-v1.16; 2 is "Manual" in older metadata, "Stabilized" since PR #23544, 2024)
 PX4_OBL_ACTIONS = {
     0: "switch to Position mode (a pilot on RC must then fly it; with no RC PX4 before PR #26289 hovers in "
        "Position mode with no one in control, newer PX4 applies NAV_RCL_ACT)",
