@@ -44,7 +44,7 @@ def stack(tmp_path: Path) -> Iterator[dict]:
     children: list[ChildProcess] = []
     op = None
     try:
-        sitl = start_vehicle_model(params={"MPC_TKO_SPEED": 3}, speed=2, local_port_base=0,
+        sitl = start_vehicle_model(params={"MPC_TKO_SPEED": 3}, speed=1, local_port_base=0,
                                    log_path=tmp_path / "sitl.log")
         children.append(sitl.child)
         vport, control, mesh_port = sitl.port, sitl.control_port, free_port()
@@ -57,14 +57,14 @@ def stack(tmp_path: Path) -> Iterator[dict]:
             drone={"id": 1}, vehicle={"connection": f"udpin://127.0.0.1:{vport}"},
             mesh={"swarm": "t", "connect": [endpoint], "operator_public_key": str(pub), "lease_ms": 1000},
             flight={"takeoff_altitude_m": 12.0}, record={"path": str(tmp_path / "rec.jsonl")},
-            sim={"time_scale": 2.0},
+            sim={"time_scale": 1.0},
         )
         cfg_path = tmp_path / "drone.toml"
         cfg_path.write_text(to_toml(doc))
         comp = ChildProcess(python_argv("-m", "companion.cli", "companion", "--config", str(cfg_path)), "companion",
                             tmp_path / "companion.log")
         children.append(comp)
-        op = OperatorClient(MeshConfig(swarm="t", mode="client", connect=(endpoint,), time_scale=2.0),
+        op = OperatorClient(MeshConfig(swarm="t", mode="client", connect=(endpoint,), time_scale=1.0),
                             load_private_key(key)).open()
         yield {"op": op, "control": control, "companion": comp, "record": tmp_path / "rec.jsonl", "dir": tmp_path}
     finally:
@@ -109,7 +109,9 @@ def test_start_cover_refuse_bad_map_and_shut_down_holding(stack: dict) -> None:
     # state comes from read-back: the recorded x rises as the vehicle flies
     assert ticks[-1]["own"][0] > ticks[0]["own"][0]
     # the grid locked onto the position telemetry: each setpoint left a few ms after the position it answers
-    # reached the socket (at --speed 2 the lead is 5 ms; a free grid is anywhere in 0–50 ms)
+    # reached the socket (the lead is 10 ms; a free grid is anywhere in 0–100 ms). At real time, not --speed 2:
+    # there the lead is 5 ms, within the vehicle model's send jitter, and a clean-clone CI run once saw the
+    # grid sit on both sides of the telemetry (every other setpoint a period late, 2 of 6 records locked)
     stats = [r for r in recs if r["type"] == "stats"]
     # judged over the covering records, most of them locked: a record is the value of its second's last
     # tick, and a tick whose position came 2 periods late runs free (None; a loaded CI run once ended so)
