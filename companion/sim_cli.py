@@ -112,8 +112,7 @@ def _full(options: Any, as_json: bool, plot_dir: Path | None) -> None:
     try:
         with live:
             result = swarm.run()
-    except SwarmRefused as exc:
-        signal.signal(signal.SIGTERM, previous)
+    except SwarmRefused as exc:  # the finally below restores SIGTERM on the way out
         console.print(refused_table(exc.drones))
         data = refused_summary(swarm.scenario, exc.drones, options.run_dir, options.mesh_listen,
                                time.monotonic() - wall0)

@@ -21,6 +21,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from companion.coverage.avoidance import pair_distances
 from companion.coverage.camera import CameraState
 from companion.coverage.cost import Camera
 from companion.coverage.coverage_rate import area_coverage
@@ -90,7 +91,7 @@ class Monitor:
         r.times_s.append(t_s)
         r.states.append(vec)
         r.area_coverage.append(area)
-        h, d3 = _pairs(vec)
+        h, d3 = pair_distances(vec)
         r.pair_horizontal_m.append(h)
         r.pair_3d_m.append(d3)
         r.steps = len(r.times_s)
@@ -171,14 +172,3 @@ class Monitor:
         states = self.result.states_at(-1)
         specs = {d.id: d.camera for d in self.scenario.drones}
         return {i: self._problem.footprint(Camera(specs[i], s)) for i, s in states.items()}
-
-
-def _pairs(states: Any) -> tuple[Any, Any]:
-    n = len(states)
-    idx = [(a, b) for a in range(n) for b in range(a + 1, n)]
-    if not idx:
-        return np.zeros(0), np.zeros(0)
-    a = np.array([p[0] for p in idx])
-    b = np.array([p[1] for p in idx])
-    diff = states[a, 0:3] - states[b, 0:3]
-    return np.hypot(diff[:, 0], diff[:, 1]), np.linalg.norm(diff, axis=1)

@@ -13,7 +13,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
@@ -22,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from companion.sim.lifeline import GRACE_S, tie
-from companion.sim.procs import free_udp_block
+from companion.sim.procs import free_port, free_udp_block
 from tests.harness import ChildProcess, wait_until
 
 
@@ -200,10 +199,15 @@ def test_a_child_deaf_to_sigterm_is_ended_by_the_backstop(tmp_path: Path) -> Non
 
 
 # ---------------------------------------------------------------------------------------------- the sim
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def _sigterm_and_time(p: ChildProcess, timeout_s: float) -> float:
+    """SIGTERM the sim, wait for it (``proc.wait``: not the harness's reader join, which is not the sim's
+    time), assert it exited 0; seconds it took."""
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    code = p.proc.wait(timeout=timeout_s)
+    stopped_in = time.monotonic() - t0
+    assert code == 0, p.tail(2000)
+    return stopped_in
 
 
 def _covering(run_dir: Path, n: int) -> bool:
@@ -225,7 +229,7 @@ def test_a_sim_killed_by_sigkill_leaves_no_child_and_the_next_one_starts_on_the_
     SIGTERM."""
     n = 2  # paper-case-1
     ports = ["--base-port", str(free_udp_block(n)), "--local-port-base", str(free_udp_block(n)), "--gcs-port", "0",
-             "--control-port", str(free_udp_block(1)), "--mesh-listen", f"tcp/127.0.0.1:{_free_tcp_port()}"]
+             "--control-port", str(free_udp_block(1)), "--mesh-listen", f"tcp/127.0.0.1:{free_port()}"]
 
     def sim(run_dir: Path) -> list[str]:
         return [sys.executable, "-m", "companion.cli", "sim", "paper-case-1", "--speed", "2", "--duration", "300",
@@ -252,11 +256,7 @@ def test_a_sim_killed_by_sigkill_leaves_no_child_and_the_next_one_starts_on_the_
         wait_until(lambda: _covering(second, n) or not p.alive(), 120.0, 0.2, message=lambda: p.tail(2000))
         assert p.alive(), f"the second sim failed on the same ports: {p.tail(2000)}"
         note(found, descendants(p.pid))
-        t0 = time.monotonic()
-        p.send_signal(signal.SIGTERM)
-        code = p.proc.wait(timeout=30)
-        stopped_in = time.monotonic() - t0
-        assert code == 0, p.tail(2000)
+        stopped_in = _sigterm_and_time(p, timeout_s=30)
         assert stopped_in < 10.0, stopped_in
     assert "Address already in use" not in (tmp_path / "second.log").read_text(errors="replace")
 
@@ -270,7 +270,7 @@ def test_a_sim_stopped_by_sigterm_while_taking_off_does_not_wait_for_the_take_of
     run_dir = tmp_path / "run"
     argv = [sys.executable, "-m", "companion.cli", "sim", "paper-case-1", "--duration", "300", "--no-stop",
             "--run-dir", str(run_dir), "--base-port", str(free_udp_block(n)), "--local-port-base",
-            str(free_udp_block(n)), "--gcs-port", "0", "--mesh-listen", f"tcp/127.0.0.1:{_free_tcp_port()}"]
+            str(free_udp_block(n)), "--gcs-port", "0", "--mesh-listen", f"tcp/127.0.0.1:{free_port()}"]
     logs = [run_dir / "logs" / f"drone-{i}.log" for i in (1, 2)]
 
     def taking_off() -> bool:
@@ -282,11 +282,7 @@ def test_a_sim_stopped_by_sigterm_while_taking_off_does_not_wait_for_the_take_of
         assert p.alive(), p.tail(2000)
         note(found, descendants(p.pid))
         time.sleep(1.0)
-        t0 = time.monotonic()
-        p.send_signal(signal.SIGTERM)
-        code = p.proc.wait(timeout=60)
-        stopped_in = time.monotonic() - t0
-        assert code == 0, p.tail(2000)
+        stopped_in = _sigterm_and_time(p, timeout_s=60)
     assert stopped_in < 6.0, stopped_in
     for i, log in enumerate(logs, start=1):
         assert "shutdown: vehicle left holding" in log.read_text(), log
