@@ -25,6 +25,8 @@ PX4_PARAMS: dict[str, tuple[float, int]] = {
     "MPC_ACC_HOR_MAX": (5.0, REAL32),  # m/s^2
     "MPC_TKO_SPEED": (1.5, REAL32),
     "MPC_LAND_SPEED": (0.7, REAL32),
+    "MPC_LAND_ALT1": (10.0, REAL32),  # m: landing slows from MPC_Z_VEL_MAX_DN here (take-off: MPC_TKO_SPEED below)
+    "MPC_LAND_ALT2": (5.0, REAL32),  # m: ... to MPC_LAND_SPEED here
     "MPC_XY_CRUISE": (5.0, REAL32),  # m/s in auto modes (RTL)
     "MPC_YAWRAUTO_MAX": (45.0, REAL32),  # deg/s
     "RTL_RETURN_ALT": (60.0, REAL32),  # m above home
@@ -46,6 +48,8 @@ ARDUPILOT_PARAMS: dict[str, tuple[float, int]] = {
     "WPNAV_SPEED_DN": (150.0, REAL32),
     "WPNAV_ACCEL": (250.0, REAL32),  # cm/s^2
     "LAND_SPEED": (50, INT16),  # cm/s
+    "LAND_SPEED_HIGH": (0, INT16),  # cm/s above LAND_ALT_LOW (0: WPNAV_SPEED_DN)
+    "LAND_ALT_LOW": (1000, INT16),  # cm
     "DISARM_DELAY": (10, INT8),  # s
     "ATC_RATE_Y_MAX": (90.0, REAL32),  # deg/s (0 would be unlimited in ArduPilot; we keep a limit)
     "FS_EKF_ACTION": (1, INT8),  # 1 Land

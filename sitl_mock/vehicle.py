@@ -421,6 +421,38 @@ class Vehicle:
         return (p["WPNAV_SPEED"] / 100.0, p["WPNAV_SPEED_UP"] / 100.0, p["WPNAV_SPEED_DN"] / 100.0,
                 p["WPNAV_ACCEL"] / 100.0, math.radians(p["ATC_RATE_Y_MAX"]))
 
+    def _takeoff_climb_m_s(self, up_max: float) -> float:
+        """Take-off climb rate. PX4 (``FlightTaskAuto``, ``MulticopterPositionControl::parameters_update``):
+        MPC_TKO_SPEED, capped at MPC_Z_VEL_MAX_UP, below MPC_LAND_ALT1, then MPC_Z_VEL_MAX_UP. ArduPilot: the
+        position controller's climb limit (WPNAV_SPEED_UP)."""
+        if not self.px4:
+            return up_max
+        p = self.params
+        if -self.d < p["MPC_LAND_ALT1"]:
+            return min(p["MPC_TKO_SPEED"], up_max)
+        return up_max
+
+    def _land_descent_m_s(self, dn_max: float) -> float:
+        """Landing descent rate at this height. PX4 (``FlightTaskAuto::_prepareLandSetpoints``): MPC_LAND_SPEED
+        (capped at MPC_Z_VEL_MAX_DN) below MPC_LAND_ALT2, MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, linear between.
+        ArduPilot (``Mode::land_run_vertical_control``): LAND_SPEED below LAND_ALT_LOW, above it LAND_SPEED_HIGH
+        (0: WPNAV_SPEED_DN), never slower than LAND_SPEED (the sqrt controller's blend is a step here)."""
+        p = self.params
+        height = -self.d
+        if self.px4:
+            slow = min(p["MPC_LAND_SPEED"], dn_max)
+            lo, hi = p["MPC_LAND_ALT2"], p["MPC_LAND_ALT1"]
+            if height <= lo:
+                return slow
+            if height >= hi:  # (also when ALT1 <= ALT2, as PX4's math::interpolate has it)
+                return dn_max
+            return slow + (dn_max - slow) * (height - lo) / (hi - lo)
+        slow = abs(p["LAND_SPEED"]) / 100.0
+        if height * 100.0 < max(p["LAND_ALT_LOW"], 100.0):
+            return slow
+        fast = p["LAND_SPEED_HIGH"] / 100.0 if p["LAND_SPEED_HIGH"] > 0 else dn_max
+        return max(fast, slow)
+
     def _hold_point(self) -> tuple[float, float, float] | None:
         """Brake first, then hold the point where the vehicle stopped."""
         if self._hold is None and math.hypot(math.hypot(self.vn, self.ve), self.vd) < 0.3:
@@ -433,7 +465,7 @@ class Vehicle:
         p = self.params
         xy_max, up_max, dn_max, _, _ = self._limits()
         if b == M.TAKEOFF:
-            speed = p["MPC_TKO_SPEED"] if self.px4 else up_max
+            speed = self._takeoff_climb_m_s(up_max)
             err = -self._takeoff_alt - self.d
             vd = max(-speed, min(dn_max, POS_GAIN * err))
             hp0: tuple[float, float, float] = self._hold or (self.n, self.e, self.d)
@@ -445,7 +477,7 @@ class Vehicle:
             return (POS_GAIN * (hp[0] - self.n), POS_GAIN * (hp[1] - self.e), vd, None, 0.0, False)
         if b == M.LAND:
             lp = self._hold_point()
-            land_speed = p["MPC_LAND_SPEED"] if self.px4 else p["LAND_SPEED"] / 100.0
+            land_speed = self._land_descent_m_s(dn_max)
             if lp is None:
                 return (0.0, 0.0, 0.0, None, 0.0, False)
             return (POS_GAIN * (lp[0] - self.n), POS_GAIN * (lp[1] - self.e), land_speed, None, 0.0, False)
@@ -468,8 +500,7 @@ class Vehicle:
                 yaw_t = math.atan2(-self.e, -self.n) if dist > 2.0 else None
                 return (-self.n * POS_GAIN * k, -self.e * POS_GAIN * k, 0.0, yaw_t, None if yaw_t else 0.0,
                         False)
-            land_speed = p["MPC_LAND_SPEED"] if self.px4 else p["LAND_SPEED"] / 100.0
-            return (-POS_GAIN * self.n, -POS_GAIN * self.e, land_speed, None, 0.0, False)
+            return (-POS_GAIN * self.n, -POS_GAIN * self.e, self._land_descent_m_s(dn_max), None, 0.0, False)
         if b == M.OFFBOARD and self.setpoint is not None:
             sp = self.setpoint
             here = (self.n, self.e, self.d)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.sim.procs import free_udp_block
-from tests.harness import ChildProcess
+from tests.harness import FAST_CLIMB_ARDUPILOT, FAST_CLIMB_PX4, ChildProcess, sitl_param_args
 
 __all__ = ["SPEED", "free_tcp_port", "free_udp_block", "run_sim", "run_sim_process"]
 
@@ -42,8 +42,7 @@ def run_sim_process(scenario: str, run_dir: Path, *extra: str, duration_s: float
             "--base-port", str(base), "--local-port-base", str(local), "--gcs-port", "0",
             "--mesh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--run-dir", str(run_dir),
             "--duration", f"{duration_s:g}", *extra]
-    if "ardupilot" not in extra:
-        argv += ["--sitl-param", "MPC_TKO_SPEED=3"]  # PX4's take-off climb rate (ArduPilot: WPNAV_SPEED_UP)
+    argv += sitl_param_args(FAST_CLIMB_ARDUPILOT if "ardupilot" in extra else FAST_CLIMB_PX4)
     child = ChildProcess(argv, "ptzcov-sim", run_dir.with_name(f"{run_dir.name}.log"), env={"COLUMNS": "160"})
     code = child.wait_exit(timeout_s, grace_s=20.0)  # on an overrun: the sim stops every child it started
     return code, "\n".join(child.snapshot()), child.log_path.read_text(errors="replace")

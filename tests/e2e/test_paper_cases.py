@@ -59,8 +59,7 @@ def test_case_4_reaches_85_percent_keeping_30_m_apart(tmp_path: Path) -> None:
 
 @pytest.mark.timeout(200)
 def test_case_1_with_ardupilot(tmp_path: Path) -> None:
-    data = run_sim("paper-case-1", tmp_path / "run", "--autopilot", "ardupilot",
-                   "--sitl-param", "WPNAV_SPEED_UP=300")
+    data = run_sim("paper-case-1", tmp_path / "run", "--autopilot", "ardupilot")
     _common(data, 0.95)
 
 

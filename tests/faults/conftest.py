@@ -36,8 +36,10 @@ from tests.harness import ChildProcess, wait_until
 
 SCENARIO = Path(__file__).with_name("faults-3.toml")
 #: vehicle parameters of every fault run: the offboard-loss action the companion's start-up check asks for
-#: (Hold), and faster take-off, landing and a low RTL altitude to keep CI short
-SITL_PARAMS = ("COM_OBL_RC_ACT=5", "MPC_TKO_SPEED=3", "MPC_LAND_SPEED=3", "RTL_RETURN_ALT=30")
+#: (Hold), and faster take-off, landing (PX4 caps MPC_LAND_SPEED at MPC_Z_VEL_MAX_DN) and a low RTL altitude
+#: to keep CI short
+SITL_PARAMS = ("COM_OBL_RC_ACT=5", "MPC_TKO_SPEED=5", "MPC_Z_VEL_MAX_UP=5", "MPC_LAND_SPEED=3", "MPC_Z_VEL_MAX_DN=3",
+               "RTL_RETURN_ALT=30")
 #: avoidance radius of faults-3.toml (m, horizontal)
 R_AVOID = 20.0
 TRUTH_KEYS = ("t", "x", "y", "z", "vx", "vy", "vz", "yaw_rad", "gimbal_q_vehicle", "focal_mm", "mode", "behaviour",

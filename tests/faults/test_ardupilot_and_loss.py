@@ -15,7 +15,7 @@ from tests.harness import wait_until
 
 @pytest.mark.timeout(180)
 def test_ardupilot_stops_after_guid_timeout_and_stays_guided_when_its_companion_dies(tmp_path: Path) -> None:
-    fs = start_fault_swarm(tmp_path / "run", autopilot="ardupilot", sitl_params=("WPNAV_SPEED_UP=300",))
+    fs = start_fault_swarm(tmp_path / "run", autopilot="ardupilot", sitl_params=("WPNAV_SPEED_UP=500",))
     try:
         t_kill = fs.sim_time()
         fs.kill(1)

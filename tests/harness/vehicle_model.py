@@ -22,6 +22,15 @@ from tests.harness.proc import ChildProcess
 
 #: sitl_mock's default home (its --home)
 HOME = (47.397742, 8.545594, 488.0)
+#: vehicle parameters for a quick take-off in tests that fly a whole mission: each stack's climb limit at
+#: 5 m/s (PX4 caps MPC_TKO_SPEED at MPC_Z_VEL_MAX_UP, whose default is 3; both stay within their ranges)
+FAST_CLIMB_PX4: dict[str, float] = {"MPC_TKO_SPEED": 5.0, "MPC_Z_VEL_MAX_UP": 5.0}
+FAST_CLIMB_ARDUPILOT: dict[str, float] = {"WPNAV_SPEED_UP": 500.0}
+
+
+def sitl_param_args(params: Mapping[str, float]) -> list[str]:
+    """``ptzcov sim``'s ``--sitl-param NAME=VALUE`` arguments for these parameters."""
+    return [a for k, v in params.items() for a in ("--sitl-param", f"{k}={v:g}")]
 
 
 @dataclass

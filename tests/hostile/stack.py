@@ -16,7 +16,7 @@ from typing import Any
 
 from companion.sim.configs import to_toml
 from companion.sim.procs import free_port, python_argv
-from tests.harness import ChildProcess, start_vehicle_model, wait_until
+from tests.harness import FAST_CLIMB_PX4, ChildProcess, start_vehicle_model, wait_until
 from tests.harness.proc import stop_all
 from tests.node.helpers import good_config
 
@@ -83,7 +83,7 @@ def running_stack(d: Path, *, pki: Path | None = None, mavlink_key: Path | None 
     children: list[ChildProcess] = []
     op = None
     try:
-        sitl = start_vehicle_model(params={"MPC_TKO_SPEED": 3}, speed=speed, local_port_base=vehicle_local_port,
+        sitl = start_vehicle_model(params=FAST_CLIMB_PX4, speed=speed, local_port_base=vehicle_local_port,
                                    extra=["--signing-key", str(mavlink_key)] if mavlink_key is not None else [],
                                    log_path=d / "logs" / "sitl.log")
         children.append(sitl.child)

@@ -86,7 +86,7 @@ def test_pointing_matches_vehicle_fov_status(autopilot: str) -> None:
     deg = math.radians
     if autopilot == "px4":  # 3-axis: roll ±45°, pitch −120..30° -> pan −30..85°, tilt ±45°
         combos = [(0, 0), (-30, 0), (25, 25), (0, -45), (-20, 30), (60, 60)]  # (60, 60) is clamped
-        headings = [0.0, 120.0, -150.0]
+        headings = [0.0, -150.0]  # north, and a heading that turns the footprint past 90° (each turn: ~4 s)
     else:  # ArduPilot: pitch/yaw only (roll forced 0), pitch −90..25° -> pan 0..85°, tilt 0
         combos = [(0, 0), (20, 0), (45, 0), (-20, 0), (30, 30)]
         headings = [0.0, -120.0]
@@ -100,6 +100,8 @@ def test_pointing_matches_vehicle_fov_status(autopilot: str) -> None:
         assert limits.has_roll == (autopilot == "px4")
         g.take_control()
         watch = FovWatch(link)
+        # each check waits for a status sent after the gimbal settled: at 10 Hz, not the camera's default 2 Hz
+        link.set_message_interval("CAMERA_FOV_STATUS", 10.0, target_component=100)
         link.check_failsafe(override=True)
         link.takeoff(3.0, timeout_s=30.0)
         worst = 0.0

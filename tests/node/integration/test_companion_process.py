@@ -14,7 +14,7 @@ import pytest
 
 from companion.sim.configs import to_toml
 from companion.sim.procs import free_port, python_argv
-from tests.harness import ChildProcess, start_vehicle_model, wait_until
+from tests.harness import FAST_CLIMB_PX4, ChildProcess, start_vehicle_model, wait_until
 from tests.harness.proc import stop_all
 from tests.node.helpers import good_config
 
@@ -44,7 +44,7 @@ def stack(tmp_path: Path) -> Iterator[dict]:
     children: list[ChildProcess] = []
     op = None
     try:
-        sitl = start_vehicle_model(params={"MPC_TKO_SPEED": 3}, speed=1, local_port_base=0,
+        sitl = start_vehicle_model(params=FAST_CLIMB_PX4, speed=1, local_port_base=0,
                                    log_path=tmp_path / "sitl.log")
         children.append(sitl.child)
         vport, control, mesh_port = sitl.port, sitl.control_port, free_port()

@@ -22,7 +22,7 @@ import pytest
 
 from companion.sim.lifeline import GRACE_S, tie
 from companion.sim.procs import free_port, free_udp_block
-from tests.harness import ChildProcess, wait_until
+from tests.harness import FAST_CLIMB_PX4, ChildProcess, sitl_param_args, wait_until
 
 
 def descendants(pid: int) -> list[int]:
@@ -233,7 +233,7 @@ def test_a_sim_killed_by_sigkill_leaves_no_child_and_the_next_one_starts_on_the_
 
     def sim(run_dir: Path) -> list[str]:
         return [sys.executable, "-m", "companion.cli", "sim", "paper-case-1", "--speed", "2", "--duration", "300",
-                "--no-stop", "--sitl-param", "MPC_TKO_SPEED=3", "--run-dir", str(run_dir), *ports]
+                "--no-stop", *sitl_param_args(FAST_CLIMB_PX4), "--run-dir", str(run_dir), *ports]
 
     env = {"COLUMNS": "160"}
     first, second = tmp_path / "first", tmp_path / "second"
