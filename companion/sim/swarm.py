@@ -1,6 +1,7 @@
 """The full simulation: vehicle models, a Zenoh router, one companion process per drone, and the operator.
 
-``run_swarm(options, progress)`` starts, in order (each a subprocess by exec, waited for by its READY line):
+``run_swarm(options, progress)`` starts (each a subprocess by exec, waited for by its READY line; the first two
+side by side, the companions once both are ready):
 
 1. ``python -m sitl_mock`` with one vehicle per drone, spawned under the drone's initial (x, y), on the
    ports of docs/cli.md "Ports" (or the ones given), with a control port for ground truth;
@@ -163,7 +164,8 @@ class Swarm:
         return {"ZENOH_RUNTIME": zenoh_runtime or SINGLE_WORKER_RUNTIME, "OPENBLAS_NUM_THREADS": "1",
                 "PYTHONUNBUFFERED": "1"}
 
-    def _start_sitl(self) -> int:
+    def _start_sitl(self) -> tuple[int, Child]:
+        """Spawn the vehicle model (not waited for: the router starts meanwhile); its control port."""
 
         from companion.sim.procs import free_udp_block
 
@@ -183,8 +185,7 @@ class Swarm:
         # last: if this process dies, the vehicle model outlives the companions (they leave it holding)
         child = Child("sitl_mock", argv, o.run_dir / "logs" / "sitl.log", self._env(), stdout_pipe=True, last=True)
         self.children.append(child)
-        child.wait_ready("READY", 30.0)
-        return control
+        return control, child
 
     def _instance_param(self, item: str) -> str:
         """``DRONE:NAME=VALUE`` (the scenario's drone id) -> the vehicle model's ``INSTANCE:NAME=VALUE``."""
@@ -196,7 +197,8 @@ class Swarm:
                              f"(drones: {' '.join(str(i) for i in self.ranks)})")
         return f"{self.ranks[int(head)]}:{rest}"
 
-    def _start_router(self) -> None:
+    def _start_router(self) -> Child:
+        """Spawn the Zenoh router (not waited for)."""
         argv = python_argv("-m", "mesh.router", "--listen", self.o.mesh_listen, "--lease-ms", "2000")
         if large_swarm(self.scenario):
             argv += ["--swarm", SWARM, "--batch-states-hz", f"{LARGE_SWARM_BATCH_HZ * self.o.speed:g}"]
@@ -205,7 +207,7 @@ class Swarm:
         child = Child("mesh.router", argv, self.o.run_dir / "logs" / "router.log", self._env(ROUTER_RUNTIME),
                       stdout_pipe=True, last=True)
         self.children.append(child)
-        child.wait_ready("READY", 30.0)
+        return child
 
     def _start_companions(self, operator_pub: Path) -> None:
         o, sc = self.o, self.scenario
@@ -238,8 +240,10 @@ class Swarm:
         for f in keys_dir.glob("operator.*"):
             f.unlink()
         key_path, pub_path = generate_keypair(keys_dir / "operator")
-        self.control_port = self._start_sitl()
-        self._start_router()
+        self.control_port, sitl = self._start_sitl()
+        router = self._start_router()  # the two start side by side (each takes a second or two to import)
+        for child in (sitl, router):
+            child.wait_ready("READY", 30.0)
         self._start_companions(pub_path)
         cfg = MeshConfig(swarm=SWARM, mode="client", connect=(o.mesh_listen,), lease_ms=2000, time_scale=o.speed)
         op = self.op = OperatorClient(cfg, load_private_key(key_path)).open()
