@@ -35,7 +35,8 @@ def test_case_1_reaches_95_percent(tmp_path: Path) -> None:
 
 @pytest.mark.timeout(200)
 def test_case_2_reaches_93_percent_with_drone_1_yaw_at_90(tmp_path: Path) -> None:
-    data = run_sim("paper-case-2", tmp_path / "run", "--no-stop", duration_s=60.0)
+    # 93 % comes after ~30 simulated s and 100 % after ~40 (drones climbing at 5 m/s): 45 s holds it
+    data = run_sim("paper-case-2", tmp_path / "run", "--no-stop", duration_s=45.0)
     _common(data, 0.93)
     d1 = next(d for d in data["drones"] if d["id"] == 1)
     assert abs(d1["final"]["yaw_deg"] - 90.0) < 3.0, d1

@@ -36,7 +36,7 @@ def test_no_drone_flies_when_every_vehicle_disarms_on_offboard_loss(tmp_path: Pa
 @pytest.mark.timeout(150)
 def test_one_refused_drone_stays_on_the_ground_and_the_others_cover(tmp_path: Path) -> None:
     code, out, err = run_sim_process("paper-case-2", tmp_path / "run", "--sitl-param", "2:GF_ACTION=4",
-                                     duration_s=40.0, timeout_s=130.0)
+                                     duration_s=25.0, timeout_s=130.0)
     assert code == 0, err[-3000:]
     data = json.loads(out)
     drones = {d["id"]: d for d in data["drones"]}

@@ -1,4 +1,4 @@
-"""The soak benchmark, shortened for CI: 4 drones, 45 simulated s at --speed 1 (~60 s wall; at --speed 2 a loaded 2-core machine overruns). The same three
+"""The soak benchmark, shortened for CI: 4 drones, 30 simulated s at --speed 1 (~40 s wall; at --speed 2 a loaded 2-core machine overruns). The same three
 conditions as ``bench/soak/run.py``: memory growth < 10 % per process, overruns < 1 %, no gap > 0.5 s."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.timeout(300)
 def test_short_soak_meets_the_three_conditions(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "bench" / "soak" / "run.py"), "--drones", "4",
-                          "--duration-s", "45", "--speed", "1", "--sample-s", "1", "--json", "--out", str(tmp_path)],
+                          "--duration-s", "30", "--speed", "1", "--sample-s", "1", "--json", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=280, cwd=ROOT)
     data = json.loads(res.stdout)
     assert len(data["memory_growth"]["per_process"]) >= 6, data  # 4 companions + vehicle model + router

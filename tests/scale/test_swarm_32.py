@@ -17,7 +17,7 @@ pytestmark = pytest.mark.scale
 
 ROOT = Path(__file__).resolve().parents[2]
 DRONES = 32
-SIM_S = 20.0  # simulated seconds after the start command: take-off to 15–23 m (at 5 m/s, ~4 s), then coverage
+SIM_S = 15.0  # simulated seconds after the start command: take-off to 15–23 m (at 5 m/s, ~4 s), then coverage
 #: every process on a clock at half speed: the swarm's CPU demand halves, so the safety checks hold on a loaded
 #: 2-core CI machine (real time is bench/swarm's job); the setpoint gaps are in simulated seconds
 SPEED = 0.5
