@@ -477,10 +477,10 @@ class Vehicle:
             return (POS_GAIN * (hp[0] - self.n), POS_GAIN * (hp[1] - self.e), vd, None, 0.0, False)
         if b == M.LAND:
             lp = self._hold_point()
-            land_speed = self._land_descent_m_s(dn_max)
             if lp is None:
                 return (0.0, 0.0, 0.0, None, 0.0, False)
-            return (POS_GAIN * (lp[0] - self.n), POS_GAIN * (lp[1] - self.e), land_speed, None, 0.0, False)
+            return (POS_GAIN * (lp[0] - self.n), POS_GAIN * (lp[1] - self.e), self._land_descent_m_s(dn_max), None,
+                    0.0, False)
         if b == M.RTL:
             rtl_alt = p["RTL_RETURN_ALT"] if self.px4 else p["RTL_ALT"] / 100.0
             cruise = p["MPC_XY_CRUISE"] if self.px4 else xy_max

@@ -34,10 +34,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.metadata
 import json
 import os
-import platform
 import shutil
 import signal
 import statistics
@@ -53,13 +51,16 @@ from types import FrameType
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "bench"))
+import run_all  # noqa: E402  (bench/run_all.py: the machine line every bench prints)
+
 PACKAGES = ("companion", "mesh", "sitl_mock", "gimbal")
 SIDES = ("before", "after")
 
 #: the calibration loop's iteration count: never change it, or calibrations of different days stop comparing
 CALIB_ITERATIONS = 1_200_000
 #: the scale of the normalised CPU figure (cpu % × this / the run's calibration): a nominal loop time (this VM's
-#: loop took 0.11–0.2 s on 2026-12-17), fixed so that normalised figures of different days compare
+#: loop took 0.111–0.187 s on 2026-12-21), fixed so that normalised figures of different days compare
 CALIB_REFERENCE_S = 0.2
 
 MIN_RUNS = 5
@@ -330,22 +331,6 @@ def rules_text() -> list[str]:
 # machine, calibration
 
 
-def machine_line() -> str:
-    """As ``bench/run_all.py`` prints it: CPU model, cores, kernel, Python, numpy."""
-    model = "?"
-    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
-        for line in f:
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    try:
-        numpy = importlib.metadata.version("numpy")
-    except importlib.metadata.PackageNotFoundError:
-        numpy = "?"
-    return (f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python "
-            f"{platform.python_version()}, numpy {numpy}")
-
-
 def _calibration_loop(n: int) -> int:
     acc = 0
     for i in range(n):
@@ -609,7 +594,7 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
     scratch = root / "scratch"
     scratch.mkdir()
     records: list[dict[str, Any]] = []
-    report: dict[str, Any] = {"machine": machine_line(), "started": time.strftime("%Y-%m-%d %H:%M"),
+    report: dict[str, Any] = {"machine": run_all.machine(), "started": time.strftime("%Y-%m-%d %H:%M"),
                               "load_avg_1m_at_start": round(os.getloadavg()[0], 2)}
     try:
         sides = {label: export(label, rev, root, python, scratch)

@@ -18,26 +18,16 @@ def _vehicle(autopilot: str, **params: float) -> tuple[Vehicle, list[float]]:
     return Vehicle(cfg, SimConfig(), lambda: clock[0], LocalTangentPlane(47.0, 8.0, 400.0)), clock
 
 
-def _climb_rates(v: Vehicle, clock: list[float], heights_m: tuple[float, ...], until_s: float = 60.0) -> dict[float, float]:
-    """The vehicle's climb rate (m/s) as it first passes each height."""
+def _rates(v: Vehicle, clock: list[float], heights_m: tuple[float, ...], climbing: bool,
+           until_s: float = 120.0) -> dict[float, float]:
+    """The vehicle's vertical speed (m/s, climb or descent as it moves) as it first passes each height."""
     seen: dict[float, float] = {}
     while clock[0] < until_s and len(seen) < len(heights_m):
         clock[0] += 0.02
         v.step(clock[0], 0.02)
         for h in heights_m:
-            if h not in seen and -v.d >= h:
-                seen[h] = -v.vd
-    return seen
-
-
-def _descent_rates(v: Vehicle, clock: list[float], heights_m: tuple[float, ...], until_s: float = 120.0) -> dict[float, float]:
-    seen: dict[float, float] = {}
-    while clock[0] < until_s and len(seen) < len(heights_m):
-        clock[0] += 0.02
-        v.step(clock[0], 0.02)
-        for h in heights_m:
-            if h not in seen and -v.d <= h:
-                seen[h] = v.vd
+            if h not in seen and (-v.d >= h if climbing else -v.d <= h):
+                seen[h] = -v.vd if climbing else v.vd
     return seen
 
 
@@ -45,14 +35,14 @@ def test_px4_takeoff_climbs_at_mpc_tko_speed_capped_below_land_alt1_then_at_the_
     v, clock = _vehicle("px4", MPC_TKO_SPEED=4.0)  # above MPC_Z_VEL_MAX_UP (3): PX4 caps it
     v.armed, v.landed = True, True
     assert v._cmd_takeoff(v.cfg.home_alt_m + 30.0) == 0
-    rates = _climb_rates(v, clock, (6.0, 20.0))
+    rates = _rates(v, clock, climbing=True, heights_m=(6.0, 20.0))
     assert rates[6.0] == pytest.approx(3.0, abs=0.05)
     assert rates[20.0] == pytest.approx(3.0, abs=0.05)
 
     v, clock = _vehicle("px4")  # defaults: MPC_TKO_SPEED 1.5 below 10 m, MPC_Z_VEL_MAX_UP 3 above
     v.armed, v.landed = True, True
     assert v._cmd_takeoff(v.cfg.home_alt_m + 30.0) == 0
-    rates = _climb_rates(v, clock, (6.0, 20.0))
+    rates = _rates(v, clock, climbing=True, heights_m=(6.0, 20.0))
     assert rates[6.0] == pytest.approx(1.5, abs=0.05)
     assert rates[20.0] == pytest.approx(3.0, abs=0.05)
 
@@ -65,13 +55,13 @@ def test_px4_lands_at_the_descent_limit_high_up_blending_to_mpc_land_speed() -> 
     v, clock = _vehicle("px4", MPC_LAND_SPEED=3.0)  # above MPC_Z_VEL_MAX_DN (1.5): capped
     _airborne(v, 30.0)
     v.set_mode("AUTO.LAND")
-    rates = _descent_rates(v, clock, (20.0, 3.0))
+    rates = _rates(v, clock, climbing=False, heights_m=(20.0, 3.0))
     assert rates[20.0] == pytest.approx(1.5, abs=0.05) and rates[3.0] == pytest.approx(1.5, abs=0.05)
 
     v, clock = _vehicle("px4")  # defaults: 1.5 above 10 m, 0.7 below 5 m, linear between
     _airborne(v, 30.0)
     v.set_mode("AUTO.LAND")
-    rates = _descent_rates(v, clock, (20.0, 7.5, 3.0))
+    rates = _rates(v, clock, climbing=False, heights_m=(20.0, 7.5, 3.0))
     assert rates[20.0] == pytest.approx(1.5, abs=0.05)
     assert 0.8 < rates[7.5] < 1.4  # on its way down the blend (the velocity lags the command a little)
     v.d = -7.5
@@ -83,10 +73,10 @@ def test_ardupilot_lands_at_wpnav_speed_dn_above_land_alt_low_then_at_land_speed
     v, clock = _vehicle("ardupilot")
     _airborne(v, 30.0)
     v.set_mode("LAND")
-    rates = _descent_rates(v, clock, (20.0, 3.0))
+    rates = _rates(v, clock, climbing=False, heights_m=(20.0, 3.0))
     assert rates[20.0] == pytest.approx(1.5, abs=0.05) and rates[3.0] == pytest.approx(0.5, abs=0.05)
 
     v, clock = _vehicle("ardupilot", LAND_SPEED_HIGH=100)
     _airborne(v, 30.0)
     v.set_mode("LAND")
-    assert _descent_rates(v, clock, (20.0,))[20.0] == pytest.approx(1.0, abs=0.05)
+    assert _rates(v, clock, climbing=False, heights_m=(20.0,))[20.0] == pytest.approx(1.0, abs=0.05)
