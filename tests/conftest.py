@@ -1,5 +1,6 @@
-"""The suite's root: the harness's fixtures, the ``integration`` marker by directory, and the log tails of
-a failed test's child processes in its report."""
+"""The suite's root: the harness's fixtures, the ``integration`` marker by directory, the log tails of a
+failed test's child processes in its report, and how tests share the machine under pytest-xdist (``-n 2``):
+one worker per shared fixture (``xdist_group``), and a test marked ``alone`` with no other beside it."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from tests.harness import proc
+from tests.harness.machine import machine_share
 from tests.harness.vehicle_model import vehicle_model, vehicle_models
 
 __all__ = ["vehicle_model", "vehicle_models"]
@@ -34,6 +36,37 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if is_integration(Path(str(item.path))):
             item.add_marker(pytest.mark.integration)
+        group = shared_fixture_group(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+
+
+def shared_fixture_group(item: pytest.Item) -> str | None:
+    """The xdist group that keeps the tests sharing one of our module or session fixtures (a running sim, a
+    covering companion) on one worker, so it starts once: the fixture's name for a session fixture, else the
+    test's module; None for a test that shares nothing (it may run on any worker)."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return None
+    module = False
+    for name in getattr(item, "fixturenames", ()):
+        for fd in info.name2fixturedefs.get(name, ()):
+            if not fd.baseid or name in _PER_WORKER_FIXTURES:  # pytest's own, or cheap to repeat per worker
+                continue
+            if fd.scope == "session":
+                return f"session:{name}"
+            module = module or fd.scope in ("package", "module")
+    return f"module:{item.nodeid.split('::')[0]}" if module else None
+
+
+_PER_WORKER_FIXTURES = {"_child_logs", "paper_problem"}
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Generator[None, object, object]:
+    """Setup, call and teardown of one test, with its share of the machine (``tests/harness/machine.py``)."""
+    with machine_share(alone=item.get_closest_marker("alone") is not None):
+        return (yield)
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -11,6 +11,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.alone  # its overrun and gap limits are about this process's own load
 @pytest.mark.timeout(300)
 def test_short_soak_meets_the_three_conditions(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "bench" / "soak" / "run.py"), "--drones", "4",

@@ -13,7 +13,7 @@ import pytest
 from tests.e2e.conftest import run_sim
 
 # Part of the default run (and so of CI) since issue 9 cut the companion's cost; `pytest -m scale` runs it alone.
-pytestmark = pytest.mark.scale
+pytestmark = [pytest.mark.scale, pytest.mark.alone]
 
 ROOT = Path(__file__).resolve().parents[2]
 DRONES = 32
