@@ -15,7 +15,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -138,16 +138,17 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
 _handed_out: set[int] = set()  # ports free_udp_block gave this process
 
 
-def free_udp_block(n: int, tries: int = 200) -> int:
-    """The first of n consecutive UDP ports on 127.0.0.1 that are free now and not handed out before by
-    this process. Below the kernel's ephemeral range: a port picked inside it could be taken, before the
-    vehicle model or a companion binds it, by any socket bound to port 0 in between (a bench run once
-    failed with "Address already in use" on a companion's port)."""
+def free_udp_block(n: int, tries: int = 200, avoid: Collection[int] = ()) -> int:
+    """The first of n consecutive UDP ports on 127.0.0.1 that are free now, not handed out before by this
+    process and not in ``avoid`` (ports another process picked and will bind soon). Below the kernel's
+    ephemeral range: a port picked inside it could be taken, before the vehicle model or a companion binds
+    it, by any socket bound to port 0 in between (a bench run once failed with "Address already in use" on
+    a companion's port)."""
     low = _ephemeral_low() - n
     for _ in range(tries):
         base = random.randint(min(20000, low - 1000), low)
         block = range(base, base + n)
-        if any(p in _handed_out for p in block):
+        if any(p in _handed_out or p in avoid for p in block):
             continue
         socks: list[socket.socket] = []
         try:

@@ -170,7 +170,10 @@ class Swarm:
         from companion.sim.procs import free_udp_block
 
         o, sc = self.o, self.scenario
-        control = o.control_port or free_udp_block(1)
+        n = len(sc.drones)
+        # never inside the vehicles' own ports: nothing is bound there yet, so a probe would find them free
+        taken = {*range(o.base_port, o.base_port + n), *range(o.local_port_base, o.local_port_base + n), o.gcs_port}
+        control = o.control_port or free_udp_block(1, avoid=taken)
         origin = sc.origin or DEFAULT_ORIGIN
         spawn = ";".join(f"{d.initial.x:g},{d.initial.y:g}" for d in sc.drones)
         argv = python_argv("-m", "sitl_mock", "--instances", str(len(sc.drones)), "--autopilot", o.autopilot,

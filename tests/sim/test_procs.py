@@ -51,6 +51,16 @@ def test_port_blocks_lie_below_the_ephemeral_range_and_never_overlap() -> None:
         assert not any(s.getsockname()[1] in b for b in blocks)
 
 
+def test_a_port_another_process_picked_is_never_handed_out() -> None:
+    """The sim picks its vehicle model's control port after the bench picked the vehicles' ports, in another
+    process, before anything binds them: a probe finds them free, so the sim must be told to avoid them
+    (a 32-drone bench run once failed with "Address already in use" on companion 17's port)."""
+    low = _ephemeral_low()
+    picked_elsewhere = set(range(20000, low - 2000))  # all but the top of the range
+    picks = [free_udp_block(1, avoid=picked_elsewhere) for _ in range(10)]
+    assert all(p not in picked_elsewhere for p in picks)
+
+
 def test_wait_ready_skips_other_lines_and_a_child_that_dies_first_fails_with_its_log(tmp_path: Path) -> None:
     """What the sim waits for of its vehicle model, router and companions: the READY line, whatever comes
     before it; a child that exits first fails at once with the log's tail."""
