@@ -140,7 +140,7 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, loop: 
     lat: list[float] = []
     with sim:
         link = VehicleLink(LinkConfig(f"udpin://127.0.0.1:{port}", origin=GeodeticOrigin(47.397742, 8.545594, 488.0),
-                                      poll_interval_s=0.15)).open(timeout_s=10.0)  # as the companion
+                                      backstop_s=0.15)).open(timeout_s=10.0)  # as the companion
         try:
             if not link.receive_stamps:
                 raise SystemExit("this machine gives no kernel receive stamps: latency not measurable here")
@@ -159,7 +159,7 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, loop: 
             trigger = None
 
             def tick(now: float, dt: float) -> None:  # what CompanionApp._tick does, in the same order
-                link.drain()
+                link.settle()
                 st = link.state()
                 used[0] = st.position_rx_s
                 k = runner.stats.ticks
@@ -176,22 +176,14 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, loop: 
                 nonlocal trigger
                 stop = asyncio.Event()
                 trigger = asyncio.Event() if loop == "triggered" else None
-                fd = link.fileno()
-                assert fd is not None
-                seen = [link.position_updates]
+                aloop = asyncio.get_running_loop()
 
-                def arm(on: bool) -> None:
-                    aloop = asyncio.get_running_loop()
-                    if on:
-                        aloop.add_reader(fd, readable)
-                    else:
-                        aloop.remove_reader(fd)
+                def arm(on: bool) -> None:  # as CompanionApp._watch_telemetry
+                    link.watch_positions(position if on else None)
 
-                def readable() -> None:
-                    link.drain()
-                    if link.position_updates != seen[0] and trigger is not None:
-                        seen[0] = link.position_updates
-                        trigger.set()
+                def position() -> None:
+                    if trigger is not None:
+                        aloop.call_soon_threadsafe(trigger.set)
 
                 def arrival() -> float | None:
                     return used[0]  # ScaledClock(1) is time.monotonic(): no conversion

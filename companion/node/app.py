@@ -1,10 +1,10 @@
 """The companion application: one asyncio process per drone.
 
-``CompanionApp(config).run(stop)`` connects the vehicle link (its own reader, heartbeat and setpoint
+``CompanionApp(config).run(stop)`` connects the vehicle link (its own receiver, heartbeat and setpoint
 threads), the gimbal manager and camera clients, and the mesh node (Zenoh callbacks hand events into the
 loop with ``AsyncioSink``), then runs, in one TaskGroup:
 
-* the **control loop** (``FixedRateLoop`` at ``control.rate_hz``): drain MAVLink and the neighbours' states
+* the **control loop** (``FixedRateLoop`` at ``control.rate_hz``): settle MAVLink and drain the neighbours' states
   -> read-back -> mesh state out -> controller -> velocity and gimbal setpoints sent at once (the link's
   streamer thread is the backstop: it sends the last command whenever a tick is late, and zero once that
   command has expired) and the zoom target -> flight record. One tick, one set of setpoints: no thread
@@ -95,10 +95,6 @@ class CompanionApp:
         self._failsafe_mode: str | None = None  # the autopilot held us after an outage: take control back
         self._lossy: list[Any] = []
         self._telemetry = asyncio.Event()  # new position telemetry: the control loop ticks on it
-        self._positions_seen = 0
-        self._idle_wakes = 0
-        self._reader_fd: int | None = None
-        self._socket_broken = False
 
     # ------------------------------------------------------------------ helpers
     def t(self) -> float:
@@ -138,8 +134,8 @@ class CompanionApp:
             connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
             setpoint_rate_hz=v.setpoint_rate_hz * k, time_scale=k, signing_key_path=v.signing_key,
             heartbeat_timeout_s=max(1.0, 3.0 / k),
-            # the tick drains the socket itself; the reader steps in only when a tick is half a period late
-            poll_interval_s=1.5 / (c.gains.rate_hz * k),
+            # the tick settles the link; the receiver reads on its own only when a tick is half a period late
+            backstop_s=1.5 / (c.gains.rate_hz * k),
         )
         self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
         setpoint_loss_s: float | None = None
@@ -247,7 +243,7 @@ class CompanionApp:
                 )
             self._set_state(FlightState.READY)
             self._mesh_ok_since = self.clock.now()
-            trigger = self._telemetry if c.tick_on_telemetry and self.link.fileno() is not None else None
+            trigger = self._telemetry if c.tick_on_telemetry else None
             phase = self._position_arrival if c.lock_to_telemetry and self.link.receive_stamps else None
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self.loop_runner.run(self._tick, stop, trigger=trigger, arm=self._watch_telemetry,
@@ -257,7 +253,8 @@ class CompanionApp:
                 tg.create_task(self._housekeeping(stop))
             return 0
         finally:
-            self._unwatch_telemetry()  # on the loop thread, before the link closes the socket
+            if self.link is not None:
+                self.link.watch_positions(None)
             if self._cpu_load is not None:
                 self._cpu_load.close()
             await asyncio.to_thread(self._shutdown)
@@ -270,35 +267,13 @@ class CompanionApp:
         return self.clock.now() - (time.monotonic() - rx) * self.config.time_scale
 
     def _watch_telemetry(self, on: bool) -> None:
-        """While the loop waits for its next tick: drain MAVLink whenever the socket is readable and trigger
-        the tick on a new position (between ticks datagrams wait in the socket: no wake-up for each)."""
-        if on and self._reader_fd is None and not self._socket_broken:
-            fd = self.link.fileno()
-            if fd is not None and self._aloop is not None:
-                self._aloop.add_reader(fd, self._on_mavlink_readable)
-                self._reader_fd = fd
-        elif not on:
-            self._unwatch_telemetry()
+        """While the loop waits for its next tick: the receiver reads as frames come and a new position
+        triggers the tick (between ticks datagrams wait in the socket: no wake-up for each)."""
+        self.link.watch_positions(self._on_position if on else None)
 
-    def _on_mavlink_readable(self) -> None:
-        link = self.link
-        before = link.dropped
-        if link.drain() == 0 and link.dropped == before:
-            self._idle_wakes += 1
-            if self._idle_wakes > 1000:  # readable but nothing to read, again and again: a broken socket
-                self._socket_broken = True
-                self._unwatch_telemetry()
-                log.warning("MAVLink socket keeps waking with nothing to read: ticking on the clock")
-            return
-        self._idle_wakes = 0
-        if link.position_updates != self._positions_seen:
-            self._telemetry.set()
-
-    def _unwatch_telemetry(self) -> None:
-        if self._reader_fd is not None and self._aloop is not None:
-            with contextlib.suppress(Exception):
-                self._aloop.remove_reader(self._reader_fd)
-        self._reader_fd = None
+    def _on_position(self) -> None:
+        """On the receiver thread: a new position arrived while the loop waits for one."""
+        self._from_thread(self._telemetry.set)
 
     def _shutdown(self) -> None:
         """Leave the vehicle holding, release the gimbal, close everything (each step on its own)."""
@@ -364,10 +339,9 @@ class CompanionApp:
         core, node, link = self.core, self.node, self.link
         assert core is not None
         link.report_healthy()
-        link.drain()  # the newest telemetry, read here once per tick (the reader thread is the backstop)
+        link.settle()  # the newest telemetry, handled now, once per tick (the receiver's backstop aside)
         link.streamer.lossy = redundant_setpoints(link.lossy, self.loop_runner.recent_max_interval_s,
                                                   self.loop_runner.period_s)
-        self._positions_seen = link.position_updates  # the next tick waits for a newer one
         node.drain_states()  # and the neighbours' newest states, held in Zenoh since the last tick
         rb, problem = self._readback()
         if problem in OUTAGE or (problem or "").startswith("implausible"):
@@ -466,14 +440,14 @@ class CompanionApp:
         return float(self.link.streamer.take_recent_max_gap_s()) * self.config.time_scale
 
     def _on_rate_change(self, change: RateChange) -> None:
-        """The governor moved the tick rate: the reader thread and the records follow."""
+        """The governor moved the tick rate: the receiver's backstop and the records follow."""
         log.warning("tick rate %.3g -> %.3g Hz (%s)", change.from_hz, change.to_hz, change.reason,
                     extra={"event": "tick_rate", "from_hz": change.from_hz, "to_hz": change.to_hz})
         if self.record is not None:
             self.record.write("event", t=self.t(), event="tick_rate",
                               detail=f"{change.from_hz:.3g} -> {change.to_hz:.3g} Hz ({change.reason})")
         if self.link is not None:
-            self.link.set_poll_interval(1.5 * self.loop_runner.period_s / self.config.time_scale)
+            self.link.set_backstop(1.5 * self.loop_runner.period_s / self.config.time_scale)
 
     def _hold_in_place(self, why: str) -> None:
         """Inputs lost while in control: zero velocity (the stream keeps going), say so once."""

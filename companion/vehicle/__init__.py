@@ -2,9 +2,13 @@
 
 Modules, each with one job (their docstrings say how to use them):
 
-* ``connection`` — ``udpin://``, ``udpout://``, ``tcp://``, ``serial://`` strings -> pymavlink devices.
-* ``link`` — ``VehicleLink`` / ``LinkConfig``: reader thread, 1 Hz onboard-computer HEARTBEAT gated on
-  application health, autopilot detection, stream rates, parameters, commands, control, signing.
+* ``connection`` — ``udpin://``, ``udpout://``, ``tcp://``, ``serial://`` strings, parsed.
+* ``transport`` — the byte transports: our own UDP socket (kernel stamps, confirmed peers), pymavlink's
+  TCP / serial ``mavfile`` as a byte pipe.
+* ``receiver`` — the one reader of a link's transport (thread ``mavlink-rx``): reads on ``settle()``,
+  eagerly while an answer is awaited, or as a backstop; drops unwanted frames before decoding.
+* ``link`` — ``VehicleLink`` / ``LinkConfig``: 1 Hz onboard-computer HEARTBEAT gated on application health,
+  autopilot detection, stream rates, parameters, commands, control, signing.
 * ``autopilot`` — ``Px4Autopilot`` / ``ArduPilotAutopilot``: modes, take control, hold, land, RTL, take-off.
 * ``state`` — ``VehicleState`` (swarm-frame ENU, SI units) and ``LinkHealth``.
 * ``frames`` — ``GeodeticOrigin`` (pymap3d) and NED <-> ENU.

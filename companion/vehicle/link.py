@@ -12,16 +12,20 @@ Use::
     ...
     link.close()
 
-Threads: one reader thread drains the socket in batches, decodes, and updates the state, pending waits
-(COMMAND_ACK, PARAM_VALUE, ...) and subscribers — unless someone else drained it within ``poll_interval_s``:
-a control loop that calls ``drain()`` every tick does the reading itself, and the reader only steps in when
-the loop stops, or within ``ANSWER_POLL_S`` while a command or request waits for its answer; one heartbeat
-thread (1 Hz, onboard computer, component 191); the setpoint streamer thread
-(``link.streamer``: a setpoint at least every 1 / ``setpoint_rate_hz``; ``set_velocity(..., send_now=True)``
-sends from the caller at once). Sends are serialised
-by a lock. Nothing here touches an asyncio loop, so the loop never blocks on MAVLink: read ``state()`` and
+Threads (docs/architecture.md, "Threads and tasks"): the **receiver** (``mavlink-rx``, ``receiver.py``) is
+the only reader of the transport; it decodes, updates the state, and feeds waits (COMMAND_ACK, PARAM_VALUE,
+...) and subscribers. A control loop calls ``settle()`` once per tick to have what is queued handled before it
+reads ``state()``; between ticks datagrams wait in the socket. The **heartbeat** thread (1 Hz, onboard
+computer, component 191); the **setpoint streamer** thread (``link.streamer``: a setpoint at least every
+1 / ``setpoint_rate_hz``; ``set_velocity(..., send_now=True)`` sends from the caller at once); and one
+**jobs** thread, started when first needed, for the blocking follow-ups the receiver must not wait on itself
+(stream rates re-requested after a reconnect). Sending is safe from any thread: sends are serialised by one
+lock. Nothing here touches an asyncio loop, so the loop never blocks on MAVLink: read ``state()`` and
 ``health()`` per tick, call blocking operations through the ``*_async`` wrappers (``asyncio.to_thread``), and
 use ``subscribe_queue`` to get chosen messages into the loop.
+
+Wire: MAVLink 2 through one pymavlink codec per link (``pymavlink.dialects.v20.ardupilotmega``), over our own
+UDP socket or pymavlink's TCP/serial ``mavfile`` (``transport.py``); no process-wide pymavlink setting.
 
 Control: ``in_control`` is True from a successful ``take_control`` until we hold/land/RTL, or until the pilot
 or a ground station switches the vehicle out of OFFBOARD/GUIDED. The latter is a takeover: the stream stops
@@ -39,11 +43,9 @@ rejected); the timestamp is persisted beside the key.
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
 import logging
-import math
-import os
-import select
 import threading
 import time
 from collections.abc import Callable, Collection, Iterable, Sequence
@@ -64,9 +66,11 @@ from companion.vehicle.params import (
     encoding_for_autopilot,
     encoding_from_capabilities,
 )
+from companion.vehicle.receiver import Receiver
 from companion.vehicle.setpoints import SetpointStreamer
 from companion.vehicle.signing import TimestampStore, load_signing_key
 from companion.vehicle.state import LinkHealth, LossMeter, RateMeter, StateTracker, VehicleState
+from companion.vehicle.transport import Transport, open_transport
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +85,6 @@ MAV_CMD_REQUEST_MESSAGE = 512
 #: with at least this share of the vehicle's frames lost the link counts as lossy (``VehicleLink.lossy``):
 #: loss is usually alike both ways on a radio or a congested link
 LOSSY_LINK_FRACTION = 0.05
-UDP_MAX_DATAGRAM = 65535  # as pymavlink's mavudp reads
 
 #: Telemetry requested at start-up (message name -> Hz; 0 turns a stream off on this link). PX4 and
 #: ArduPilot set rates per MAVLink instance (channel), so what is turned off here is off only on the
@@ -98,10 +101,6 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "LOCAL_POSITION_NED": 0.0,
     "POSITION_TARGET_LOCAL_NED": 0.0,
 }
-
-
-#: the reader's poll interval while an answer (COMMAND_ACK, PARAM_VALUE, ...) is awaited (s)
-ANSWER_POLL_S = 0.02
 
 
 @dataclass
@@ -121,7 +120,9 @@ class LinkConfig:
     health_timeout_s: float | None = 3.0  # heartbeats stop this long after the last report_healthy()
     signing_key_path: str | None = None
     signing_link_id: int = 1
-    poll_interval_s: float = 0.01  # batch reads: one wake-up per interval, not per datagram
+    #: once ``settle()`` is used, the receiver still reads when no one asked for this long (wall s; the
+    #: companion sets 1.5 control periods); a link never settled reads every frame as it comes
+    backstop_s: float = 0.1
     #: telemetry no one here reads, dropped by message id before decoding (UDP links; subscribing to or
     #: requesting one of them keeps it)
     drop_messages: tuple[str, ...] = ("LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED")
@@ -146,18 +147,18 @@ class VehicleLink:
         self.home_amsl_m: float | None = None
         self.takeover: str | None = None  # mode the vehicle was switched to by someone else
         self.on_control_lost: list[Callable[[str], None]] = []
-        self._conn: Any = None
-        self._mavlink: Any = None  # the generated dialect module
+        self._transport: Transport | None = None
+        self._mav: Any = None  # pymavlink's MAVLink codec: encodes our sends, decodes on the receiver
+        self._mavlink: Any = None  # the generated dialect module (message ids by name)
+        self._receiver: Receiver | None = None
+        self._jobs: concurrent.futures.ThreadPoolExecutor | None = None
         self._send_lock = threading.Lock()
         self._state_lock = threading.Lock()
-        self._connection_lock = threading.Lock()
         self._tracker = StateTracker(config.origin)
         self._rates = RateMeter()
         self._loss = LossMeter()
         self._stop = threading.Event()
-        # set on close and when someone starts waiting for an answer: the reader stops staying away
-        self._reader_wake = threading.Event()
-        self.waiters.on_register = self._reader_wake.set
+        self.waiters.on_register = self._wake_receiver  # an answer is expected: read eagerly from now
         self._threads: list[threading.Thread] = []
         self._subscribers: list[tuple[frozenset[str] | None, Callable[[Any], None]]] = []
         self._sub_lock = threading.Lock()
@@ -172,38 +173,33 @@ class VehicleLink:
         self._timestamps: TimestampStore | None = None
         self._last_ts_save_s = 0.0
         self._refused: VehicleLinkError | None = None
-        self._recv_lock = threading.Lock()  # the reader thread and drain() take turns on the socket
-        self._last_drain_s = -math.inf  # time.monotonic() of the last drain, by anyone
-        self._drop_ids: set[int] = set()
-        self.dropped = 0  # frames dropped unparsed (drop_messages)
+        self._position_watcher: Callable[[], None] | None = None
         self.position_updates = 0  # GLOBAL_POSITION_INT messages from our autopilot (a new fix for a tick)
         self.receive_stamps = False  # datagrams carry the kernel's arrival time (UDP on Linux; rx_stamps)
-        self._rx_realtime_s: float | None = None  # arrival (CLOCK_REALTIME) of the datagram read last
         self._param_encoding: ParamEncoding | None = None
         self.param_encoding_source = ""  # what decided param_encoding(), for logs and tests
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
         """Connect, wait for an autopilot HEARTBEAT, set up signing, request stream rates."""
-        os.environ["MAVLINK20"] = "1"  # pymavlink picks its wire protocol from this
-        from pymavlink import mavutil
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-        mavutil.set_dialect("ardupilotmega")
-        self._mavlink = mavutil.mavlink
-        src_sys = self.config.source_system or self.config.target_system or 1
-        kw: dict[str, Any] = {"source_system": src_sys, "source_component": self.config.source_component}
+        self._mavlink = mavlink2
         try:
-            if self.spec.scheme == "serial":
-                self._conn = mavutil.mavlink_connection(self.spec.device, baud=self.spec.baud, **kw)
-            else:
-                self._conn = mavutil.mavlink_connection(self.spec.pymavlink_device, autoreconnect=True, **kw)
-        except Exception as exc:
+            self._transport = open_transport(self.spec)
+        except Exception as exc:  # OSError, or pyserial's SerialException
             raise VehicleLinkError(f"cannot open {self.spec}: {exc}") from exc
+        src_sys = self.config.source_system or self.config.target_system or 1
+        self._mav = mavlink2.MAVLink(self._transport, srcSystem=src_sys, srcComponent=self.config.source_component)
+        self._mav.robust_parsing = True  # a broken frame is BAD_DATA, not an exception
         if self.config.signing_key_path:
             self._setup_signing(self.config.signing_key_path)
-        self._install_filter(mavutil)
+        self.receive_stamps = self._transport.receive_stamps
+        self._receiver = Receiver(self._transport, self._mav, self._handle, self._on_drop, self._check_connection,
+                                  self._read_eagerly, self.config.backstop_s)
+        self._keep_dropping(self.config.drop_messages)
         self._stop.clear()
-        self._start_thread(self._reader, "mavlink-reader")
+        self._receiver.start()
         deadline = time.monotonic() + timeout_s
         while self.autopilot is None and self._refused is None and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -221,19 +217,24 @@ class VehicleLink:
         """Stop streaming and threads, persist the signing timestamp, close the connection."""
         self.streamer.stop()
         self._stop.set()
-        self._reader_wake.set()
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=2.0)
         self._threads = []
+        if self._receiver is not None:
+            self._receiver.stop()
+            self._receiver = None
+        if self._jobs is not None:
+            self._jobs.shutdown(wait=False, cancel_futures=True)
+            self._jobs = None
         self._save_timestamp(force=True)
-        if self._conn is not None:
+        if self._transport is not None:
             with contextlib.suppress(Exception):
-                self._conn.close()
-            self._conn = None
+                self._transport.close()
+            self._transport = None
 
     def __enter__(self) -> VehicleLink:
-        return self.open() if self._conn is None else self
+        return self.open() if self._transport is None else self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
@@ -260,16 +261,18 @@ class VehicleLink:
         """Link health now."""
         last = self._tracker.last_heartbeat_s
         age = None if last is None else time.monotonic() - last
-        signing = self._conn.mav.signing if self._conn is not None else None
+        signing = self._mav.signing if self._mav is not None and self._mav.signing.secret_key else None
+        bad_signature = int(signing.badsig_count) if signing is not None else 0
+        rejected = self._receiver.signature_rejected if self._receiver is not None else 0
         return LinkHealth(
             connected=age is not None and age <= self.config.heartbeat_timeout_s,
             heartbeat_age_s=age,
             messages_received=self._rates.total,
             message_rates_hz=dict(self._rates.rates_hz),
             reconnects=self._reconnects,
-            bad_signature=getattr(signing, "badsig_count", 0) if signing else 0,
-            unsigned_rejected=getattr(signing, "reject_count", 0) if signing else 0,
-            send_errors=self._send_errors,
+            bad_signature=bad_signature,
+            unsigned_rejected=max(0, rejected - bad_signature),
+            send_errors=self._send_errors + (self._transport.send_errors if self._transport is not None else 0),
             loss_fraction=self._loss.fraction,
             command_resends=self.commands.resends,
         )
@@ -337,19 +340,20 @@ class VehicleLink:
     # ---- sending ------------------------------------------------------------------------------------
     @property
     def mav(self) -> Any:
-        """pymavlink's MAVLink encoder (use under ``send_lock``, or via ``send``)."""
-        if self._conn is None:
+        """pymavlink's MAVLink codec (its ``srcSystem`` / ``srcComponent`` are who we are on the wire; send
+        through ``send``, which serialises)."""
+        if self._mav is None:
             raise VehicleLinkError("link is not open")
-        return self._conn.mav
+        return self._mav
 
     def send(self, method: str, *args: Any) -> None:
         """Thread-safe ``mav.<method>(*args)``, e.g. ``send("gimbal_manager_set_attitude_send", ...)``."""
-        conn = self._conn
-        if conn is None:
+        mav = self._mav
+        if mav is None or self._transport is None:
             raise VehicleLinkError("link is not open")
         try:
             with self._send_lock:
-                getattr(conn.mav, method)(*args)
+                getattr(mav, method)(*args)
         except OSError:
             self._send_errors += 1
             raise
@@ -609,23 +613,22 @@ class VehicleLink:
     def _setup_signing(self, key_path: str) -> None:
         key = load_signing_key(key_path)
         self._timestamps = TimestampStore(key_path)
-        self._conn.setup_signing(
-            key,
-            sign_outgoing=True,
-            allow_unsigned_callback=None,
-            initial_timestamp=self._timestamps.initial(),
-            link_id=self.config.signing_link_id,
-        )
+        signing = self._mav.signing  # as pymavlink's mavfile.setup_signing sets it up
+        signing.secret_key = key
+        signing.sign_outgoing = True
+        signing.allow_unsigned_callback = None  # unsigned frames are rejected
+        signing.link_id = self.config.signing_link_id
+        signing.timestamp = self._timestamps.initial()
         self._save_timestamp(force=True)
 
     def _save_timestamp(self, force: bool = False) -> None:
-        if self._timestamps is None or self._conn is None:
+        if self._timestamps is None or self._mav is None:
             return
         now = time.monotonic()
         if force or now - self._last_ts_save_s > 10.0:
             self._last_ts_save_s = now
             try:
-                self._timestamps.save(self._conn.mav.signing.timestamp)
+                self._timestamps.save(self._mav.signing.timestamp)
             except OSError as exc:
                 log.warning("cannot persist the signing timestamp: %s", exc)
 
@@ -643,168 +646,95 @@ class VehicleLink:
                     MAV_STATE_ACTIVE,
                 )
 
-    def _install_filter(self, mavutil: Any) -> None:
-        """Read UDP datagrams ourselves: kernel-stamped on arrival, and unwanted ones dropped by message id
-        before pymavlink parses them (UDP: one frame per datagram).
+    # ---- the receiver's side ------------------------------------------------------------------------
+    def settle(self, timeout_s: float = 0.05) -> bool:
+        """Have the receiver handle everything queued now, and wait until it has (False after ``timeout_s``
+        wall s). A control loop calls it once per tick, right before ``state()``."""
+        return self._receiver.settle(timeout_s) if self._receiver is not None else False
 
-        A peek costs ~1 µs; decoding a frame ~20 µs (docs/architecture.md, "Costs the design rests on").
-        Only a datagram that is
-        exactly one MAVLink 1/2 frame of a dropped id is discarded; anything else goes to the parser. The
-        arrival stamp (``rx_stamps``) is kept for the datagram handed on; ``_handle`` gives it to a position.
-        This replaces ``mavudp.recv`` and repeats its bookkeeping of the peers a ``udpin`` link answers.
-        """
-        conn = self._conn
-        if not isinstance(conn, mavutil.mavudp):
+    def watch_positions(self, callback: Callable[[], None] | None) -> None:
+        """Call ``callback()`` on the receiver thread for each new GLOBAL_POSITION_INT from the autopilot,
+        read as it arrives (None: stop). For a loop that ticks on telemetry, while it waits for one."""
+        self._position_watcher = callback
+        self._wake_receiver()
+
+    def set_backstop(self, seconds: float) -> None:
+        """How long the receiver waits for a ``settle()`` before it reads anyway (wall s;
+        ``LinkConfig.backstop_s``): the companion sets 1.5 control periods, following the governor."""
+        if not seconds > 0:
+            raise ValueError("the backstop must be positive")
+        self.config = replace(self.config, backstop_s=seconds)
+        if self._receiver is not None:
+            self._receiver.backstop_s = seconds
+
+    @property
+    def dropped(self) -> int:
+        """Frames dropped unparsed (``LinkConfig.drop_messages``)."""
+        return self._receiver.dropped if self._receiver is not None else 0
+
+    def _wake_receiver(self) -> None:
+        if self._receiver is not None:
+            self._receiver.wake()
+
+    def _read_eagerly(self) -> bool:
+        """Each frame is wanted as it comes: an answer is awaited, the autopilot is not found yet, or a
+        loop waits for a position."""
+        return self.waiters.pending or self.autopilot is None or self._position_watcher is not None
+
+    def _on_drop(self, system: int, component: int, seq: int) -> None:
+        if system == self.target_system:  # a dropped frame's sequence number still counts for the loss
+            self._loss.observe(component, seq)
+
+    def _keep_dropping(self, names: Iterable[str]) -> None:
+        if self._receiver is None:
             return
-        for name in self.config.drop_messages:
+        for name in names:
             mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None)
             if mid is not None:
-                self._drop_ids.add(int(mid))
-        drop = self._drop_ids
-        sock = conn.port
-        self.receive_stamps = rx_stamps.enable(sock)
-        raw_recv = conn.recv
-        stamped = self.receive_stamps
-
-        def receive() -> bytes:
-            if not stamped:
-                return bytes(raw_recv(None) or b"")
-            try:
-                data, address, self._rx_realtime_s = rx_stamps.recv_stamped(sock, UDP_MAX_DATAGRAM)
-            except BlockingIOError:
-                return b""
-            except ConnectionRefusedError:  # an ICMP error from an earlier send, as mavudp.recv ignores it
-                return b""
-            if conn.udp_server:
-                conn.clients.add(address)
-                conn.clients_last_alive[address] = time.time()
-            elif conn.broadcast:
-                conn.last_address = address
-            return data
-
-        def recv(n: int | None = None) -> Any:
-            for _ in range(1000):  # bounded: at most this many dropped datagrams per call
-                data = receive()
-                frame = _single_frame(data) if drop and data else None
-                if frame is None or frame[0] not in drop:
-                    return data
-                self.dropped += 1
-                _, system, component, seq = frame
-                if system == self.target_system:  # its sequence number still counts for the loss
-                    self._loss.observe(component, seq)
-            return ""
-
-        conn.recv = recv
+                self._receiver.drop_ids.add(int(mid))
 
     def _keep(self, names: frozenset[str] | tuple[str, ...] | None) -> None:
         """Stop dropping these message types (None: all)."""
+        if self._receiver is None:
+            return
         if names is None:
-            self._drop_ids.clear()
+            self._receiver.drop_ids.clear()
             return
         for name in names:
-            mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None) if self._mavlink is not None else None
+            mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None)
             if mid is not None:
-                self._drop_ids.discard(int(mid))
+                self._receiver.drop_ids.discard(int(mid))
 
-    def set_poll_interval(self, seconds: float) -> None:
-        """How long the reader thread stays away after a drain (wall s; ``LinkConfig.poll_interval_s``):
-        the companion sets 1.5 control periods, so it follows a governed change of the tick rate."""
-        if not seconds > 0:
-            raise ValueError("the poll interval must be positive")
-        self.config = replace(self.config, poll_interval_s=seconds)
-
-    def fileno(self) -> int | None:
-        """The file descriptor telemetry arrives on (for an event loop's ``add_reader``: drain when it is
-        readable), or None when the connection has none."""
-        port = getattr(self._conn, "port", None)
-        try:
-            return int(port.fileno()) if port is not None else None
-        except (AttributeError, OSError, ValueError):
-            return None
-
-    def drain(self) -> int:
-        """Read and handle every frame queued now; returns how many were handled. Call it once per control
-        tick, right before ``state()``: the tick sees the newest telemetry without the reader thread
-        waking for every datagram."""
-        if self._conn is None:
-            return 0
-        with self._recv_lock:
-            return self._drain_locked()
-
-    def _drain_locked(self) -> int:
-        self._last_drain_s = time.monotonic()
-        conn = self._conn
-        handled = 0
-        for _ in range(1000):  # drain what is there, bounded
-            try:
-                msg = conn.recv_msg()
-            except Exception as exc:  # a broken frame or a closed socket must not kill the reader
-                log.debug("recv failed: %s", exc)
-                break
-            if msg is None:
-                break
-            self._handle(msg)
-            handled += 1
-        return handled
-
-    def _reader(self) -> None:
-        conn = self._conn
-        fd = getattr(getattr(conn, "port", None), "fileno", None)
-        while not self._stop.is_set():
-            since = time.monotonic() - self._last_drain_s
-            interval = self._reader_interval_s()
-            if since < interval:  # a control loop is draining: stay out of its way
-                self._reader_sleep(interval - since)
-                self._check_connection()
-                continue
-            if fd is not None:
-                try:
-                    select.select([fd()], [], [], 0.1)
-                except (OSError, ValueError):
-                    if self._stop.is_set():
-                        return
-            if self._stop.is_set():
-                return
-            with self._recv_lock:
-                self._drain_locked()
-            self._check_connection()
-            self._reader_sleep(self._reader_interval_s())
-
-    def _reader_interval_s(self) -> float:
-        """How long the reader stays away after a drain: the poll interval, but no longer than
-        ``ANSWER_POLL_S`` while a command or request waits for its answer. A slowed control loop drains
-        every 0.5 s, and an ACK left that long in the socket would make every command time out and resend."""
-        interval = self.config.poll_interval_s
-        return min(interval, ANSWER_POLL_S) if self.waiters.pending else interval
-
-    def _reader_sleep(self, seconds: float) -> None:
-        self._reader_wake.wait(seconds)
-        self._reader_wake.clear()
+    def _run_job(self, fn: Callable[[], None]) -> None:
+        """Run a blocking follow-up off the receiver (which must keep reading for it to finish)."""
+        if self._jobs is None:
+            self._jobs = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="mavlink-jobs")
+        with contextlib.suppress(RuntimeError):  # shut down: closing
+            self._jobs.submit(fn)
 
     def _check_connection(self) -> None:
-        with self._connection_lock:  # the reader and a draining loop may both check
-            last = self._tracker.last_heartbeat_s
-            alive = last is not None and time.monotonic() - last <= self.config.heartbeat_timeout_s
-            if alive and not self._connected and last is not None and self.autopilot is not None:
-                if self._rates.total > 0 and self._had_connection:
-                    self._reconnects += 1
-                    log.warning("link to system %s back", self.target_system)
-                    threading.Thread(target=self.request_streams, daemon=True).start()
-                self._had_connection = True
-            elif not alive and self._connected:
-                log.warning(
-                    "link to system %s lost (no HEARTBEAT for %.1f s)",
-                    self.target_system,
-                    self.config.heartbeat_timeout_s,
-                )
-            self._connected = alive
+        """On the receiver, after each read: is the autopilot's HEARTBEAT still coming?"""
+        last = self._tracker.last_heartbeat_s
+        alive = last is not None and time.monotonic() - last <= self.config.heartbeat_timeout_s
+        if alive and not self._connected and last is not None and self.autopilot is not None:
+            if self._rates.total > 0 and self._had_connection:
+                self._reconnects += 1
+                log.warning("link to system %s back", self.target_system)
+                self._run_job(self.request_streams)
+            self._had_connection = True
+        elif not alive and self._connected:
+            log.warning(
+                "link to system %s lost (no HEARTBEAT for %.1f s)",
+                self.target_system,
+                self.config.heartbeat_timeout_s,
+            )
+        self._connected = alive
 
     _had_connection = False
 
-    def _handle(self, msg: Any) -> None:
+    def _handle(self, msg: Any, rx_realtime_s: float | None = None) -> None:
+        """One decoded message, on the receiver thread (``rx_realtime_s``: its datagram's kernel stamp)."""
         mtype = msg.get_type()
-        if mtype == "BAD_DATA":
-            return
         src = msg.get_srcSystem()
         if self.autopilot is None and self._refused is None and self._is_autopilot_heartbeat(msg):
             self._detect(msg)
@@ -816,8 +746,8 @@ class VehicleLink:
         from_autopilot = msg.get_srcComponent() == self.config.autopilot_component
         if mtype != "HEARTBEAT" or from_autopilot:
             received_s = None
-            if mtype == "GLOBAL_POSITION_INT" and self._rx_realtime_s is not None:
-                received_s = rx_stamps.to_monotonic(self._rx_realtime_s)
+            if mtype == "GLOBAL_POSITION_INT" and rx_realtime_s is not None:
+                received_s = rx_stamps.to_monotonic(rx_realtime_s)
             with self._state_lock:
                 self._tracker.update(msg, received_s)
         if mtype == "HEARTBEAT" and from_autopilot:
@@ -827,6 +757,12 @@ class VehicleLink:
         elif mtype == "GLOBAL_POSITION_INT":
             self.home_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
             self.position_updates += 1
+            watcher = self._position_watcher
+            if watcher is not None and from_autopilot:
+                try:
+                    watcher()
+                except Exception:
+                    log.exception("position watcher failed")
         self.waiters.dispatch(msg)
         with self._sub_lock:
             subs = list(self._subscribers)
@@ -848,7 +784,7 @@ class VehicleLink:
         self.target_system = hb.get_srcSystem()
         self._tracker.mode_namer = ap.mode_name
         if self.config.source_system is None:
-            self._conn.mav.srcSystem = self.target_system  # the companion is a component of this drone
+            self._mav.srcSystem = self.target_system  # the companion is a component of this drone
         log.info("autopilot %s, system %d", ap.name, self.target_system)
 
     def _watch_mode(self) -> None:
@@ -859,7 +795,7 @@ class VehicleLink:
             return
         self._in_control = False
         self.streamer.stop_moving()
-        threading.Thread(target=self.streamer.stop, daemon=True).start()  # not from the reader: it joins
+        self.streamer.stop(wait=False)  # the receiver must not wait for the streamer's thread
         if time.monotonic() < self._expect_mode_change_until:
             return
         self.takeover = st.mode
@@ -870,15 +806,3 @@ class VehicleLink:
             except Exception:
                 log.exception("on_control_lost callback failed")
 
-
-def _single_frame(data: bytes) -> tuple[int, int, int, int] | None:
-    """(message id, system id, component id, sequence number) of a datagram that is exactly one MAVLink 2
-    (0xFD) or 1 (0xFE) frame, else None."""
-    n = len(data)
-    if n >= 12 and data[0] == 0xFD:
-        signed = 13 if data[2] & 0x01 else 0
-        if n == 12 + data[1] + signed:
-            return data[7] | (data[8] << 8) | (data[9] << 16), data[5], data[6], data[4]
-    elif n >= 8 and data[0] == 0xFE and n == 8 + data[1]:
-        return data[5], data[3], data[4], data[2]
-    return None

@@ -173,16 +173,16 @@ class SetpointStreamer:
         """Start streaming (idempotent)."""
         if self.running:
             return
-        self._stop.clear()
+        self._stop = threading.Event()  # its own: a thread stopped without waiting may still be ending
         self._last_send_s = None
         self.max_gap_s = 0.0
-        self._thread = threading.Thread(target=self._run, name="setpoint-streamer", daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(self._stop,), name="setpoint-streamer", daemon=True)
         self._thread.start()
 
-    def stop(self) -> None:
-        """Stop streaming and wait for the thread."""
+    def stop(self, wait: bool = True) -> None:
+        """Stop streaming; ``wait``: until the thread has ended (it ends within one send either way)."""
         self._stop.set()
-        if self._thread is not None:
+        if wait and self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
         self._thread = None
 
@@ -217,13 +217,13 @@ class SetpointStreamer:
                 except Exception:  # one broken extra must not stop the velocity stream
                     log.exception("extra setpoint sender failed")
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         self.tick()
-        while not self._stop.is_set():
+        while not stop.is_set():
             period = self.period_s / LOSSY_FILL_IN if self.lossy else self.period_s
             last = self._last_send_s
             due_in = period if last is None else last + period - self._clock()
             if due_in <= 0:  # nobody sent for a period: we do
                 self.tick()
                 due_in = period
-            self._stop.wait(due_in)
+            stop.wait(due_in)

@@ -45,7 +45,7 @@ class FakeLink:
         self.position_updates = 0
         self.sent_now = 0  # commands the tick sent at once (send_now) rather than left to the streamer
         self.validities: list[float] = []  # each command's validity_s
-        self.poll_intervals: list[float] = []  # VehicleLink.set_poll_interval calls
+        self.backstops: list[float] = []  # VehicleLink.set_backstop calls
 
     def state(self) -> SimpleNamespace:
         at = time.monotonic() - self.position_age_s  # received and decoded at once (a stamped UDP link)
@@ -57,8 +57,8 @@ class FakeLink:
     def report_healthy(self) -> None:
         pass
 
-    def drain(self) -> None:
-        pass
+    def settle(self) -> bool:
+        return True
 
     def set_velocity(self, vx: float, vy: float, vz: float, yaw_rate: float, validity_s: float = 0.5,
                      send_now: bool = False) -> None:
@@ -66,8 +66,8 @@ class FakeLink:
         self.validities.append(validity_s)
         self.sent_now += int(send_now)
 
-    def set_poll_interval(self, seconds: float) -> None:
-        self.poll_intervals.append(seconds)
+    def set_backstop(self, seconds: float) -> None:
+        self.backstops.append(seconds)
 
 
 class FakeNode:

@@ -32,7 +32,7 @@ def test_a_governed_slower_rate_reaches_the_command_validity_the_reader_and_the_
     assert link.validities[-1] == pytest.approx(0.5)  # at the nominal 10 Hz: 0.5 s
     app.loop_runner.period_s = 0.5  # what FixedRateLoop does on a change, before it reports it
     app._on_rate_change(RateChange(2.5, 2.0, "late"))
-    assert link.poll_intervals == [pytest.approx(0.75)]  # 1.5 periods: the reader follows the slower tick
+    assert link.backstops == [pytest.approx(0.75)]  # 1.5 periods: the receiver follows the slower tick
     app._tick(100.6, 0.5)
     assert link.validities[-1] == pytest.approx(0.75)  # a command outlives the period it must cover
     assert math.hypot(*link.commands[-1][:2]) > 0.1

@@ -3,22 +3,20 @@ the loss meter) is read only from exactly one frame."""
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import pytest
 
-from companion.vehicle.link import _single_frame
+from companion.vehicle.receiver import single_frame
 
 
 def _frame_id(data: bytes) -> int | None:
-    frame = _single_frame(data)
+    frame = single_frame(data)
     return None if frame is None else frame[0]
 
 
 @pytest.fixture(scope="module")
 def mavlink2() -> Any:
-    os.environ["MAVLINK20"] = "1"
     from pymavlink.dialects.v20 import ardupilotmega as m
 
     return m
@@ -42,8 +40,8 @@ def test_ids_of_single_frames(mavlink2: Any) -> None:
     assert _frame_id(_pack(m, local)) == m.MAVLINK_MSG_ID_LOCAL_POSITION_NED
     assert _frame_id(_pack(m, local, signed=True)) == m.MAVLINK_MSG_ID_LOCAL_POSITION_NED
     assert _frame_id(_pack(m, gimbal)) == m.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS  # a 3-byte id (285)
-    assert _single_frame(_pack(m, local, seq=201)) == (m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 7, 190, 201)
-    assert _single_frame(_pack(m, local, signed=True, seq=5)) == (m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 7, 190, 5)
+    assert single_frame(_pack(m, local, seq=201)) == (m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 7, 190, 201)
+    assert single_frame(_pack(m, local, signed=True, seq=5)) == (m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 7, 190, 5)
 
 
 def test_anything_but_one_whole_frame_goes_to_the_parser(mavlink2: Any) -> None:
@@ -57,4 +55,4 @@ def test_anything_but_one_whole_frame_goes_to_the_parser(mavlink2: Any) -> None:
 
 def test_mavlink1_frame() -> None:
     # STX 0xFE, len 0, seq, sys, comp, msgid 0 (HEARTBEAT has a payload; an id is all that is read), 2 CRC
-    assert _single_frame(bytes([0xFE, 0, 9, 3, 1, 42, 0, 0])) == (42, 3, 1, 9)
+    assert single_frame(bytes([0xFE, 0, 9, 3, 1, 42, 0, 0])) == (42, 3, 1, 9)

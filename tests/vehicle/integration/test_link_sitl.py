@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -53,7 +56,7 @@ def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> No
         time.sleep(0.5)  # what was in flight before the vehicle took the request
         dropped = link.dropped
         time.sleep(1.5)
-        link.drain()
+        link.settle()
         assert link.dropped == dropped  # ~15 a second each while they were on
         s = link.state()
         assert s.has_position  # GLOBAL_POSITION_INT still comes
@@ -63,12 +66,13 @@ def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> No
 
 
 @pytest.mark.timeout(60)
-def test_a_commands_answer_is_read_at_once_though_the_reader_stays_away_for_a_slow_loop() -> None:
-    """A companion slowed to 2 Hz drains its socket every 0.5 s and keeps the reader thread away for 0.75 s.
-    An ACK left that long in the socket would time out every try (0.5 s apart): while a command waits, the
-    reader reads within ANSWER_POLL_S, so no command is sent twice."""
+def test_a_commands_answer_is_read_at_once_though_the_loop_settles_seldom() -> None:
+    """A companion slowed to 2 Hz settles its link every 0.5 s, and its receiver's backstop is 0.75 s. An ACK
+    left that long in the socket would time out every try (0.5 s apart): while a command waits, the receiver
+    reads each frame as it comes, so no command is sent twice."""
     with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
-        link.set_poll_interval(3.0)  # nobody drains: the reader reads, then stays away 3 s
+        link.set_backstop(3.0)  # a loop that settled once, then never: the receiver reads only every 3 s
+        link.settle()
         time.sleep(0.5)
         for _ in range(5):
             link.set_message_interval("ATTITUDE", 10.0)
@@ -77,18 +81,47 @@ def test_a_commands_answer_is_read_at_once_though_the_reader_stays_away_for_a_sl
 
 
 @pytest.mark.timeout(60)
+def test_one_thread_reads_the_socket_and_nothing_is_set_for_the_process(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Commands, parameter reads, settles from the caller and a position watch: every read of the transport
+    happens on the receiver thread, and opening the link sets no process-wide pymavlink switch."""
+    monkeypatch.delenv("MAVLINK20", raising=False)
+    with start_vehicle_model("ardupilot") as sitl, open_link(sitl) as link:
+        assert "MAVLINK20" not in os.environ
+        transport = link._transport
+        assert transport is not None
+        readers: set[str] = set()
+        read = transport.read
+
+        def recording_read() -> Any:
+            readers.add(threading.current_thread().name)
+            return read()
+
+        monkeypatch.setattr(transport, "read", recording_read)
+        positions: list[str] = []
+        link.watch_positions(lambda: positions.append(threading.current_thread().name))
+        assert wait_until(lambda: len(positions) >= 3, 3.0)
+        link.watch_positions(None)
+        link.set_message_interval("ATTITUDE", 10.0)
+        assert link.read_params(["GUID_TIMEOUT"])["GUID_TIMEOUT"] == 3.0
+        for _ in range(5):
+            assert link.settle(1.0)
+            time.sleep(0.05)
+        assert readers == {"mavlink-rx"} and set(positions) == {"mavlink-rx"}
+
+
+@pytest.mark.timeout(60)
 def test_a_lossy_link_is_measured_from_sequence_gaps() -> None:
     """The vehicle model drops 20 % of frames each way: the link measures it from the sequence gaps (the
     companion then streams setpoints redundantly, ``app.redundant_setpoints``); a clean link measures 0."""
     with start_vehicle_model("px4", extra=["--loss", "20"]) as sitl, open_link(sitl) as link:
-        for _ in range(40):  # 4 s of a 10 Hz tick draining the socket
-            link.drain()
+        for _ in range(40):  # 4 s of a 10 Hz tick settling the link
+            link.settle()
             time.sleep(0.1)
         assert 0.1 <= link.health().loss_fraction <= 0.3, link.health().loss_fraction
         assert link.lossy
     with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
         for _ in range(30):
-            link.drain()
+            link.settle()
             time.sleep(0.1)
         assert link.health().loss_fraction == 0.0 and not link.lossy
 

@@ -1,0 +1,223 @@
+"""The one reader of a vehicle link: a thread that owns the transport's receiving side.
+
+Every frame the link receives is read and decoded here, on the ``mavlink-rx`` thread, and handed to the
+link's ``on_message``; nothing else reads the socket. When it reads:
+
+* **on request** (``settle()``): the control tick asks, and waits until the receiver has handled what was
+  queued at that moment, so a tick sees the newest telemetry and datagrams wait in the socket in between
+  (one wake-up per tick, not one per datagram);
+* **eagerly**, each frame as it comes, until the first ``settle()`` (a link used without a control loop), and
+  while ``eager()`` says someone needs it: an answer is awaited (COMMAND_ACK, PARAM_VALUE...), the autopilot
+  is not yet found, or the loop waits for a position to tick on;
+* **as a backstop**: when no one asked for ``backstop_s`` (a stalled or slowed tick), so the mode watch, the
+  connection check and the stream's health never wait on the loop.
+
+A datagram that is exactly one frame of a dropped message id is discarded unparsed (``drop_ids``; a peek
+costs ~1 µs, a decode ~20 µs), its sequence number still reported through ``on_drop`` for the loss count.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import select
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from companion.vehicle.transport import Chunk, Transport
+
+log = logging.getLogger(__name__)
+
+#: frames read in one go at most, so that a flood cannot hold the thread (the rest waits for the next turn)
+MAX_CHUNKS_PER_READ = 1000
+#: a descriptor that is readable this many times in a row with nothing to read is broken: poll instead
+IDLE_WAKES_BROKEN = 1000
+
+
+class Receiver:
+    """Reads ``transport``, decodes with ``codec`` (a pymavlink ``MAVLink``) and calls
+    ``on_message(msg, rx_realtime_s)`` for every valid message, ``on_drop(system, component, seq)`` for a
+    frame dropped unparsed, and ``after_read()`` after each turn. See the module docstring."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        codec: Any,
+        on_message: Callable[[Any, float | None], None],
+        on_drop: Callable[[int, int, int], None],
+        after_read: Callable[[], None],
+        eager: Callable[[], bool],
+        backstop_s: float,
+    ) -> None:
+        self._transport = transport
+        self._codec = codec
+        self._on_message = on_message
+        self._on_drop = on_drop
+        self._after_read = after_read
+        self._eager = eager
+        self.backstop_s = backstop_s
+        self.drop_ids: set[int] = set()
+        self.dropped = 0  # frames dropped unparsed
+        self.undecodable = 0  # chunks pymavlink raised on
+        self.signature_rejected = 0  # frames refused by signing: unsigned, or a bad signature
+        self._stop = threading.Event()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._cv = threading.Condition()
+        self._started = 0  # reads begun ...
+        self._finished = 0  # ... and done (settle waits for one begun after its request)
+        self._last_read_s = -float("inf")
+        self._settling = False  # settle() was called: reads wait for it (or the backstop) from now on
+        self._thread: threading.Thread | None = None
+
+    # ---- life cycle ---------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="mavlink-rx", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the thread and wait for it (the transport stays open: its owner closes it)."""
+        self._stop.set()
+        self.wake()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        self._thread = None
+        with self._cv:
+            self._cv.notify_all()
+        for fd in (self._wake_r, self._wake_w):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._wake_r = self._wake_w = -1
+
+    # ---- requests from other threads ----------------------------------------------------------------
+    def wake(self) -> None:
+        """Have the thread look again now: read what is queued, and what ``eager()`` says."""
+        if self._wake_w < 0:
+            return
+        with contextlib.suppress(OSError):  # full: a wake-up is pending anyway; closed: stopping
+            os.write(self._wake_w, b"\0")
+
+    def settle(self, timeout_s: float = 0.05) -> bool:
+        """Wait until everything queued now has been handled (True), or ``timeout_s`` wall s (False)."""
+        if self._thread is None or threading.current_thread() is self._thread:
+            return False
+        self._settling = True
+        with self._cv:
+            want = self._started + 1
+        self.wake()
+        with self._cv:
+            return self._cv.wait_for(lambda: self._finished >= want or self._stop.is_set(), timeout_s)
+
+    # ---- the thread ---------------------------------------------------------------------------------
+    def _run(self) -> None:
+        watch_fd = True
+        idle_wakes = 0
+        while not self._stop.is_set():
+            fd = self._transport.fileno()
+            eager = watch_fd and (not self._settling or self._eager())
+            wait_s = max(0.0, self._last_read_s + self.backstop_s - time.monotonic())
+            try:
+                ready, _, _ = select.select([self._wake_r, fd] if eager else [self._wake_r], [], [], wait_s)
+            except (OSError, ValueError):  # closed under us
+                if self._stop.is_set():
+                    return
+                ready = []
+                time.sleep(self.backstop_s)
+            if self._stop.is_set():
+                return
+            if self._wake_r in ready:
+                with contextlib.suppress(OSError):
+                    os.read(self._wake_r, 4096)
+            got = self._read()
+            if fd in ready and self._wake_r not in ready and got == 0:
+                idle_wakes += 1
+                if idle_wakes >= IDLE_WAKES_BROKEN and watch_fd:
+                    watch_fd = False
+                    log.warning("MAVLink descriptor keeps waking with nothing to read: reading every %.3g s",
+                                self.backstop_s)
+            else:
+                idle_wakes = 0
+            try:
+                self._after_read()
+            except Exception:
+                log.exception("after-read step failed")
+
+    def _read(self) -> int:
+        """Handle every chunk queued now (bounded); how many were read."""
+        with self._cv:
+            self._started += 1
+            turn = self._started
+        n = 0
+        try:
+            for _ in range(MAX_CHUNKS_PER_READ):
+                try:
+                    chunk = self._transport.read()
+                except OSError as exc:  # a closed or failed socket must not kill the thread
+                    log.debug("read failed: %s", exc)
+                    break
+                if chunk is None:
+                    break
+                n += 1
+                self._decode(chunk)
+        finally:
+            self._last_read_s = time.monotonic()
+            with self._cv:
+                self._finished = turn
+                self._cv.notify_all()
+        return n
+
+    def _decode(self, chunk: Chunk) -> None:
+        data = chunk.data
+        if self.drop_ids and self._transport.datagrams:
+            frame = single_frame(data)
+            if frame is not None and frame[0] in self.drop_ids:
+                self.dropped += 1
+                self._on_drop(frame[1], frame[2], frame[3])
+                return
+        codec = self._codec
+        try:
+            msgs = codec.parse_buffer(data)
+        except Exception as exc:  # pymavlink raises on some malformed input even when parsing robustly
+            self.undecodable += 1
+            log.debug("undecodable input: %s", exc)
+            msgs = None
+        if self._transport.datagrams and codec.buf_len() > 0:
+            reset_parser(codec)  # a datagram never continues in the next: a truncated one must not eat it
+            self.undecodable += 1
+        valid = False
+        for msg in msgs or ():
+            if msg.get_type() == "BAD_DATA":  # bad CRC, bad or missing signature: not from a peer we trust
+                if "signature" in str(getattr(msg, "reason", "")):
+                    self.signature_rejected += 1
+                continue
+            valid = True
+            self._on_message(msg, chunk.rx_realtime_s)
+        if valid:
+            self._transport.confirm_peer(chunk.address)
+
+
+def reset_parser(codec: Any) -> None:
+    """Forget a partial frame: pymavlink's parser as its ``MAVLink.__init__`` leaves it (no public call does
+    this; tests/vehicle/test_pymavlink_seam.py holds it against the installed pymavlink)."""
+    codec.buf = bytearray()
+    codec.buf_index = 0
+    codec.expected_length = sys.modules[type(codec).__module__].HEADER_LEN_V1 + 2
+    codec.have_prefix_error = False
+
+
+def single_frame(data: bytes) -> tuple[int, int, int, int] | None:
+    """(message id, system id, component id, sequence number) of a datagram that is exactly one MAVLink 2
+    (0xFD) or 1 (0xFE) frame, else None."""
+    n = len(data)
+    if n >= 12 and data[0] == 0xFD:
+        signed = 13 if data[2] & 0x01 else 0
+        if n == 12 + data[1] + signed:
+            return data[7] | (data[8] << 8) | (data[9] << 16), data[5], data[6], data[4]
+    elif n >= 8 and data[0] == 0xFE and n == 8 + data[1]:
+        return data[5], data[3], data[4], data[2]
+    return None

@@ -1,0 +1,154 @@
+"""The link's receiving side on real loopback sockets: the one reader thread (``Receiver``) and the UDP
+transport's peers (``UdpTransport``), without a vehicle model."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from companion.vehicle.connection import ConnectionSpec
+from companion.vehicle.receiver import Receiver
+from companion.vehicle.transport import UdpTransport
+from tests.harness import wait_until
+
+KEY = bytes(range(32))
+
+
+def _codec(key: bytes | None = None, system: int = 1, component: int = 1) -> Any:
+    mav = mavlink2.MAVLink(None, srcSystem=system, srcComponent=component)
+    mav.robust_parsing = True
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.link_id = 1
+        mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+        mav.signing.sign_outgoing = True
+    return mav
+
+
+def _heartbeat(mav: Any) -> bytes:
+    return bytes(mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav))
+
+
+class Rig:
+    """A udpin transport on a free loopback port, its receiver, and what the receiver handed on."""
+
+    def __init__(self, key: bytes | None = None) -> None:
+        self.transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))  # port 0: the kernel picks
+        self.port = self.transport._sock.getsockname()[1]
+        self.got: list[tuple[str, str]] = []  # (message type, thread that handed it on)
+        self.eager = False
+        self.receiver = Receiver(self.transport, _codec(key), self._on_message, lambda *a: None, lambda: None,
+                                 lambda: self.eager, backstop_s=60.0)
+
+    def _on_message(self, msg: Any, rx_realtime_s: float | None) -> None:
+        self.got.append((msg.get_type(), threading.current_thread().name))
+
+    def send_from(self, sock: socket.socket, data: bytes) -> None:
+        sock.sendto(data, ("127.0.0.1", self.port))
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
+    r = Rig()
+    r.receiver.start()
+    yield r
+    r.receiver.stop()
+    r.transport.close()
+
+
+@pytest.fixture
+def peer() -> Iterator[socket.socket]:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        yield s
+
+
+def test_every_frame_is_read_on_the_receiver_thread_as_it_comes_until_the_first_settle(
+    rig: Rig, peer: socket.socket
+) -> None:
+    rig.send_from(peer, _heartbeat(_codec()))
+    assert wait_until(lambda: rig.got, 2.0)
+    assert rig.got == [("HEARTBEAT", "mavlink-rx")]
+
+
+def test_after_a_settle_datagrams_wait_in_the_socket_until_the_next_settle(rig: Rig, peer: socket.socket) -> None:
+    assert rig.receiver.settle(1.0)
+    rig.send_from(peer, _heartbeat(_codec()))
+    time.sleep(0.3)  # nobody asked, the backstop is a minute away: it waits in the socket
+    assert rig.got == []
+    assert rig.receiver.settle(1.0)  # returns once what was queued has been handled
+    assert rig.got == [("HEARTBEAT", "mavlink-rx")]
+
+
+def test_eager_reads_each_frame_at_once_even_between_settles(rig: Rig, peer: socket.socket) -> None:
+    assert rig.receiver.settle(1.0)
+    rig.eager = True  # e.g. a command waits for its ACK
+    rig.receiver.wake()
+    rig.send_from(peer, _heartbeat(_codec()))
+    assert wait_until(lambda: rig.got, 2.0)
+
+
+def test_the_backstop_reads_when_no_settle_comes(peer: socket.socket) -> None:
+    r = Rig()
+    r.receiver.backstop_s = 0.2
+    r.receiver.start()
+    try:
+        assert r.receiver.settle(1.0)
+        r.send_from(peer, _heartbeat(_codec()))
+        assert wait_until(lambda: r.got, 2.0)
+    finally:
+        r.receiver.stop()
+        r.transport.close()
+
+
+def test_a_udpin_link_answers_only_peers_that_sent_a_validly_signed_frame(peer: socket.socket) -> None:
+    r = Rig(key=KEY)
+    r.receiver.start()
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+            stranger.bind(("127.0.0.1", 0))
+            r.send_from(stranger, _heartbeat(_codec()))  # unsigned
+            r.send_from(stranger, _heartbeat(_codec(key=bytes(32))))  # signed with another key
+            r.send_from(stranger, b"\xfd\x09garbage")
+            time.sleep(0.3)
+            assert r.got == [] and r.transport.peers == []
+            r.transport.write(b"nobody to send to")  # sends to no one: the stranger gets nothing
+            stranger.settimeout(0.2)
+            with pytest.raises(TimeoutError):
+                stranger.recvfrom(100)
+            r.send_from(peer, _heartbeat(_codec(key=KEY)))
+            assert wait_until(lambda: r.got, 2.0)
+            assert r.transport.peers == [peer.getsockname()]
+            r.transport.write(b"to the peer")
+            peer.settimeout(1.0)
+            assert peer.recvfrom(100)[0] == b"to the peer"
+    finally:
+        r.receiver.stop()
+        r.transport.close()
+
+
+def test_a_datagram_of_a_dropped_id_is_not_decoded_but_its_sequence_is_reported(peer: socket.socket) -> None:
+    drops: list[tuple[int, int, int]] = []
+    transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))  # port 0: the kernel picks
+    got: list[str] = []
+    receiver = Receiver(transport, _codec(), lambda m, t: got.append(m.get_type()),
+                        lambda *frame: drops.append(frame), lambda: None, lambda: False, backstop_s=60.0)
+    receiver.drop_ids.add(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+    receiver.start()
+    try:
+        mav = _codec(system=3, component=1)
+        mav.seq = 41
+        local = bytes(mav.local_position_ned_encode(1, 0, 0, 0, 0, 0, 0).pack(mav))
+        peer.sendto(local, transport._sock.getsockname())
+        peer.sendto(_heartbeat(mav), transport._sock.getsockname())
+        assert wait_until(lambda: got, 2.0)
+        assert got == ["HEARTBEAT"] and drops == [(3, 1, 41)] and receiver.dropped == 1
+    finally:
+        receiver.stop()
+        transport.close()
