@@ -66,6 +66,7 @@ class Receiver:
         self.signature_rejected = 0  # frames refused by signing: unsigned, or a bad signature
         self._stop = threading.Event()
         self._wake_r, self._wake_w = os.pipe()
+        self._wake_lock = threading.Lock()  # a wake-up never writes to a closed (or reused) descriptor
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         self._cv = threading.Condition()
@@ -89,18 +90,18 @@ class Receiver:
         self._thread = None
         with self._cv:
             self._cv.notify_all()
-        for fd in (self._wake_r, self._wake_w):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        self._wake_r = self._wake_w = -1
+        with self._wake_lock:
+            for fd in (self._wake_r, self._wake_w):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            self._wake_r = self._wake_w = -1
 
     # ---- requests from other threads ----------------------------------------------------------------
     def wake(self) -> None:
         """Have the thread look again now: read what is queued, and what ``eager()`` says."""
-        if self._wake_w < 0:
-            return
-        with contextlib.suppress(OSError):  # full: a wake-up is pending anyway; closed: stopping
-            os.write(self._wake_w, b"\0")
+        with self._wake_lock, contextlib.suppress(OSError):  # full: a wake-up is pending anyway
+            if self._wake_w >= 0:
+                os.write(self._wake_w, b"\0")
 
     def settle(self, timeout_s: float = 0.05) -> bool:
         """Wait until everything queued now has been handled (True), or ``timeout_s`` wall s (False)."""
