@@ -200,6 +200,11 @@ class VehicleLink:
         self._keep_dropping(self.config.drop_messages)
         self._stop.clear()
         self._receiver.start()
+        # udpout: the far end (a mavlink-router UDP server endpoint, a GCS) may answer only once it has heard
+        # from us, so our heartbeat goes out from the start, as MAVSDK's does; udpin and TCP start it below
+        announce = self.spec.scheme == "udpout"
+        if announce:
+            self._start_thread(self._heartbeat_loop, "mavlink-heartbeat")
         deadline = time.monotonic() + timeout_s
         while self.autopilot is None and self._refused is None and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -208,7 +213,8 @@ class VehicleLink:
             if self._refused is not None:
                 raise self._refused
             raise VehicleLinkError(f"no autopilot HEARTBEAT on {self.spec} within {timeout_s:g} s")
-        self._start_thread(self._heartbeat_loop, "mavlink-heartbeat")
+        if not announce:
+            self._start_thread(self._heartbeat_loop, "mavlink-heartbeat")
         if request_streams:
             self.request_streams()
         return self
@@ -633,7 +639,9 @@ class VehicleLink:
                 log.warning("cannot persist the signing timestamp: %s", exc)
 
     def _heartbeat_loop(self) -> None:
-        while not self._stop.wait(1.0):
+        first = True
+        while first or not self._stop.wait(1.0):
+            first = False
             if not self.application_healthy:
                 continue
             with contextlib.suppress(OSError, VehicleLinkError):

@@ -152,3 +152,42 @@ def test_a_datagram_of_a_dropped_id_is_not_decoded_but_its_sequence_is_reported(
     finally:
         receiver.stop()
         transport.close()
+
+
+def test_a_udpout_link_announces_itself_to_a_far_end_that_answers_only_once_it_has_heard_from_it() -> None:
+    """mavlink-router's UDP server endpoints (and many ground stations) send to a client only after the
+    client has sent something: the link's heartbeat goes out before any autopilot HEARTBEAT is heard."""
+    from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as router:
+        router.bind(("127.0.0.1", 0))
+        router.settimeout(0.05)
+        heard: list[int] = []
+        stop = threading.Event()
+
+        def serve() -> None:  # an autopilot behind a router: silent until a client speaks, then 10 Hz
+            autopilot = _codec(system=1, component=1)
+            client = None
+            for _ in range(400):  # bounded: 20 s at most
+                if stop.is_set():
+                    return
+                try:
+                    data, client = router.recvfrom(300)
+                    heard.append(data[7] if data[:1] == b"\xfd" else -1)  # message id's low byte
+                except TimeoutError:
+                    pass
+                if client is not None:
+                    router.sendto(_heartbeat(autopilot), client)
+
+        server = threading.Thread(target=serve, daemon=True)
+        server.start()
+        link = VehicleLink(LinkConfig(f"udpout://127.0.0.1:{router.getsockname()[1]}",
+                                      origin=GeodeticOrigin(47.4, 8.5, 500.0)))
+        try:
+            link.open(timeout_s=5.0, request_streams=False)
+            assert link.autopilot is not None and link.target_system == 1
+            assert heard and heard[0] == 0  # what it heard first: our HEARTBEAT (message id 0)
+        finally:
+            link.close()
+            stop.set()
+            server.join(timeout=2.0)
