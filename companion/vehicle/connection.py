@@ -9,8 +9,9 @@ Accepted forms::
     tcp://127.0.0.1:5760        TCP client (ArduPilot SITL, mavlink-router TCP server)
     serial:///dev/ttyAMA0:921600  serial port with baud rate (``serial:///dev/ttyUSB0`` = 57600 baud)
 
-``parse_connection_string`` is pure; ``ConnectionSpec.pymavlink_device`` gives what
-``pymavlink.mavutil.mavlink_connection`` expects. Serial links need ``pyserial`` installed.
+``parse_connection_string`` is pure; ``companion.vehicle.transport`` opens what it names, and
+``ConnectionSpec.pymavlink_device`` gives the same as ``pymavlink.mavutil.mavlink_connection`` would take it
+(for tools). Serial links need ``pyserial`` installed.
 """
 
 from __future__ import annotations

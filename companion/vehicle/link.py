@@ -174,6 +174,7 @@ class VehicleLink:
         self._last_ts_save_s = 0.0
         self._refused: VehicleLinkError | None = None
         self._position_watcher: Callable[[], None] | None = None
+        self._positions_settled = 0  # position_updates at the last settle()
         self.position_updates = 0  # GLOBAL_POSITION_INT messages from our autopilot (a new fix for a tick)
         self.receive_stamps = False  # datagrams carry the kernel's arrival time (UDP on Linux; rx_stamps)
         self._param_encoding: ParamEncoding | None = None
@@ -642,7 +643,8 @@ class VehicleLink:
         first = True
         while first or not self._stop.wait(1.0):
             first = False
-            if not self.application_healthy:
+            # before the autopilot is found (a udpout link announcing itself) no loop reports health yet
+            if self.autopilot is not None and not self.application_healthy:
                 continue
             with contextlib.suppress(OSError, VehicleLinkError):
                 self.send(
@@ -658,13 +660,20 @@ class VehicleLink:
     def settle(self, timeout_s: float = 0.05) -> bool:
         """Have the receiver handle everything queued now, and wait until it has (False after ``timeout_s``
         wall s). A control loop calls it once per tick, right before ``state()``."""
-        return self._receiver.settle(timeout_s) if self._receiver is not None else False
+        done = self._receiver.settle(timeout_s) if self._receiver is not None else False
+        self._positions_settled = self.position_updates
+        return done
 
     def watch_positions(self, callback: Callable[[], None] | None) -> None:
         """Call ``callback()`` on the receiver thread for each new GLOBAL_POSITION_INT from the autopilot,
-        read as it arrives (None: stop). For a loop that ticks on telemetry, while it waits for one."""
+        read as it arrives (None: stop); at once, from the caller, if one came since the last ``settle()``.
+        For a loop that ticks on telemetry, while it waits for one."""
         self._position_watcher = callback
-        self._wake_receiver()
+        if callback is None:
+            return
+        if self.position_updates != self._positions_settled:  # one came since the last settle: now
+            callback()
+        self._wake_receiver()  # read eagerly from now
 
     def set_backstop(self, seconds: float) -> None:
         """How long the receiver waits for a ``settle()`` before it reads anyway (wall s;

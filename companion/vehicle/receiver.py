@@ -105,7 +105,8 @@ class Receiver:
 
     def settle(self, timeout_s: float = 0.05) -> bool:
         """Wait until everything queued now has been handled (True), or ``timeout_s`` wall s (False)."""
-        if self._thread is None or threading.current_thread() is self._thread:
+        thread = self._thread
+        if thread is None or thread is threading.current_thread() or not thread.is_alive():
             return False
         self._settling = True
         with self._cv:
@@ -116,28 +117,40 @@ class Receiver:
 
     # ---- the thread ---------------------------------------------------------------------------------
     def _run(self) -> None:
+        poller = select.poll()  # poll, not select: no limit on the descriptor's number
+        poller.register(self._wake_r, select.POLLIN)
+        watched = -1  # the transport descriptor registered now (-1: none)
         watch_fd = True
         idle_wakes = 0
         while not self._stop.is_set():
-            fd = self._transport.fileno()
-            eager = watch_fd and (not self._settling or self._eager())
+            fd = self._transport.fileno() if watch_fd else -1
+            eager = fd >= 0 and (not self._settling or self._eager())
+            want = fd if eager else -1
+            if want != watched:  # registered only while frames are wanted as they come
+                if watched >= 0:
+                    with contextlib.suppress(KeyError, OSError):
+                        poller.unregister(watched)
+                if want >= 0:
+                    poller.register(want, select.POLLIN)
+                watched = want
             wait_s = max(0.0, self._last_read_s + self.backstop_s - time.monotonic())
             try:
-                ready, _, _ = select.select([self._wake_r, fd] if eager else [self._wake_r], [], [], wait_s)
-            except (OSError, ValueError):  # closed under us
-                if self._stop.is_set():
-                    return
-                ready = []
-                time.sleep(self.backstop_s)
+                events = poller.poll(wait_s * 1000.0)
+            except OSError:  # interrupted, or a descriptor closed under us: read what there is, go on
+                events = []
             if self._stop.is_set():
                 return
-            if self._wake_r in ready:
+            woken = readable = False
+            for ready_fd, _ in events:
+                woken |= ready_fd == self._wake_r
+                readable |= ready_fd == watched
+            if woken:
                 with contextlib.suppress(OSError):
                     os.read(self._wake_r, 4096)
             got = self._read()
-            if fd in ready and self._wake_r not in ready and got == 0:
+            if readable and not woken and got == 0:
                 idle_wakes += 1
-                if idle_wakes >= IDLE_WAKES_BROKEN and watch_fd:
+                if idle_wakes >= IDLE_WAKES_BROKEN:
                     watch_fd = False
                     log.warning("MAVLink descriptor keeps waking with nothing to read: reading every %.3g s",
                                 self.backstop_s)
@@ -161,10 +174,16 @@ class Receiver:
                 except OSError as exc:  # a closed or failed socket must not kill the thread
                     log.debug("read failed: %s", exc)
                     break
+                except Exception:  # nor anything else: this is the link's only reader
+                    log.exception("transport read failed")
+                    break
                 if chunk is None:
                     break
                 n += 1
-                self._decode(chunk)
+                try:
+                    self._decode(chunk)
+                except Exception:  # a failing handler loses this chunk, not the link
+                    log.exception("handling a received chunk failed")
         finally:
             self._last_read_s = time.monotonic()
             with self._cv:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import socket
+import threading
 import time
 from typing import Any, NamedTuple, Protocol
 
@@ -47,7 +48,7 @@ class Transport(Protocol):
     send_errors: int
 
     def fileno(self) -> int:
-        """The descriptor to wait on for readability (it may change: a TCP link reconnects)."""
+        """The descriptor to wait on for readability, -1 for none now (it may change: TCP reconnects)."""
         ...
 
     def read(self) -> Chunk | None:
@@ -155,28 +156,41 @@ class MavfileTransport:
         from pymavlink import mavutil
 
         self.send_errors = 0
+        # mavtcp reconnects inside recv and write, replacing its socket: one at a time
+        self._lock = threading.Lock()
         if spec.scheme == "tcp":
-            self._file = mavutil.mavtcp(f"{spec.host}:{spec.port}", autoreconnect=True)
+            # retries as mavutil.mavlink_connection passes them
+            self._file = mavutil.mavtcp(f"{spec.host}:{spec.port}", autoreconnect=True, retries=3)
         elif spec.scheme == "serial":
             self._file = mavutil.mavserial(spec.device, baud=spec.baud)
         else:
             raise ValueError(f"not a TCP or serial connection: {spec}")
 
     def fileno(self) -> int:
-        return int(self._file.fd)
+        port = getattr(self._file, "port", None)  # mavtcp's fd is not updated on a reconnect; its port is
+        try:
+            return int(port.fileno()) if port is not None else -1
+        except (AttributeError, OSError, ValueError):
+            return -1
 
     def read(self) -> Chunk | None:
-        data = self._file.recv(UDP_MAX_DATAGRAM)  # what is there (without n, pymavlink reads what its parser needs)
+        with self._lock:
+            data = self._file.recv(UDP_MAX_DATAGRAM)  # what is there (without n: what pymavlink's parser needs)
         return Chunk(bytes(data), None, None) if data else None
 
     def confirm_peer(self, address: Address | None) -> None:
         pass
 
     def write(self, buf: bytes) -> None:
+        if not self._lock.acquire(blocking=False):  # reconnecting (for seconds): the frame is lost, not waited on
+            self.send_errors += 1
+            return
         try:
             self._file.write(buf)
         except OSError:
             self.send_errors += 1
+        finally:
+            self._lock.release()
 
     def close(self) -> None:
         with contextlib.suppress(Exception):

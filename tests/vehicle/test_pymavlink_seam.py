@@ -3,7 +3,7 @@ that changes them fails loudly (``pyproject.toml`` bounds pymavlink below 2.5 fo
 
 Used by ``companion/vehicle/link.py`` and ``transport.py``: the codec's ``signing`` fields (set as
 ``mavfile.setup_signing`` sets them, and its rejection counters), ``robust_parsing`` turning a bad frame into
-BAD_DATA, ``parse_buffer`` and the parser's state that ``receiver.reset_parser`` clears, and ``mavtcp`` / ``mavserial`` as byte pipes (``recv``, ``write``, ``fd``)."""
+BAD_DATA, ``parse_buffer`` and the parser's state that ``receiver.reset_parser`` clears, and ``mavtcp`` / ``mavserial`` as byte pipes (``recv``, ``write``, ``port``)."""
 
 from __future__ import annotations
 
@@ -56,7 +56,7 @@ def test_robust_parsing_and_parse_buffer() -> None:
 
 
 def test_mavfile_byte_pipes() -> None:
-    assert "autoreconnect" in inspect.signature(mavutil.mavtcp).parameters
+    assert {"autoreconnect", "retries"} <= set(inspect.signature(mavutil.mavtcp).parameters)
     assert "baud" in inspect.signature(mavutil.mavserial).parameters
     with socket.socket() as server:
         server.bind(("127.0.0.1", 0))
@@ -66,7 +66,7 @@ def test_mavfile_byte_pipes() -> None:
         try:
             peer, _ = server.accept()
             with peer:
-                assert isinstance(tcp.fd, int) and tcp.fd >= 0
+                assert tcp.port.fileno() >= 0  # MavfileTransport waits on its port (fd is not kept on reconnect)
                 tcp.write(b"out")
                 assert peer.recv(10) == b"out"
                 peer.sendall(b"in")

@@ -191,3 +191,34 @@ def test_a_udpout_link_announces_itself_to_a_far_end_that_answers_only_once_it_h
             link.close()
             stop.set()
             server.join(timeout=2.0)
+
+
+def test_a_tcp_link_is_read_as_frames_come_again_after_the_far_end_closed_and_it_reconnected() -> None:
+    """pymavlink's mavtcp reconnects on EOF with a new socket: the receiver waits on the new one."""
+    from companion.vehicle.transport import MavfileTransport
+
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen(2)
+        server.settimeout(5.0)
+        spare = socket.socket()  # a lower descriptor, freed before the reconnect: the new socket takes it
+        transport = MavfileTransport(ConnectionSpec("tcp", "127.0.0.1", server.getsockname()[1]))
+        got: list[str] = []
+        receiver = Receiver(transport, _codec(), lambda m, t: got.append(m.get_type()), lambda *a: None,
+                            lambda: None, lambda: False, backstop_s=60.0)  # no backstop: only eager reads
+        receiver.start()
+        try:
+            first, _ = server.accept()
+            with first:
+                first.sendall(_heartbeat(_codec()))
+                assert wait_until(lambda: len(got) == 1, 3.0)
+                old_fd = transport.fileno()
+                spare.close()
+            second, _ = server.accept()  # the transport reconnected after the EOF
+            with second:
+                assert wait_until(lambda: transport.fileno() not in (-1, old_fd), 3.0)  # a new descriptor
+                second.sendall(_heartbeat(_codec()))
+                assert wait_until(lambda: len(got) == 2, 3.0)
+        finally:
+            receiver.stop()
+            transport.close()
