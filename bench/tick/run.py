@@ -139,8 +139,8 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, loop: 
     nbrs = neighbours_of(core, sc, rank)
     lat: list[float] = []
     with sim:
-        link = VehicleLink(LinkConfig(f"udpin://127.0.0.1:{port}", origin=GeodeticOrigin(47.397742, 8.545594, 488.0),
-                                      backstop_s=0.15)).open(timeout_s=10.0)  # as the companion
+        link = VehicleLink(LinkConfig(f"udpin://127.0.0.1:{port}",
+                                      origin=GeodeticOrigin(47.397742, 8.545594, 488.0))).open(timeout_s=10.0)
         try:
             if not link.receive_stamps:
                 raise SystemExit("this machine gives no kernel receive stamps: latency not measurable here")

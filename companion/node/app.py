@@ -134,8 +134,6 @@ class CompanionApp:
             connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
             setpoint_rate_hz=v.setpoint_rate_hz * k, time_scale=k, signing_key_path=v.signing_key,
             heartbeat_timeout_s=max(1.0, 3.0 / k),
-            # the tick settles the link; the receiver reads on its own only when a tick is half a period late
-            backstop_s=1.5 / (c.gains.rate_hz * k),
         )
         self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
         setpoint_loss_s: float | None = None
@@ -339,7 +337,7 @@ class CompanionApp:
         core, node, link = self.core, self.node, self.link
         assert core is not None
         link.report_healthy()
-        link.settle()  # the newest telemetry, handled now, once per tick (the receiver's backstop aside)
+        link.settle()  # everything queued is handled: the tick sees the newest telemetry
         link.streamer.lossy = redundant_setpoints(link.lossy, self.loop_runner.recent_max_interval_s,
                                                   self.loop_runner.period_s)
         node.drain_states()  # and the neighbours' newest states, held in Zenoh since the last tick
@@ -440,14 +438,12 @@ class CompanionApp:
         return float(self.link.streamer.take_recent_max_gap_s()) * self.config.time_scale
 
     def _on_rate_change(self, change: RateChange) -> None:
-        """The governor moved the tick rate: the receiver's backstop and the records follow."""
+        """The governor moved the tick rate: the records follow."""
         log.warning("tick rate %.3g -> %.3g Hz (%s)", change.from_hz, change.to_hz, change.reason,
                     extra={"event": "tick_rate", "from_hz": change.from_hz, "to_hz": change.to_hz})
         if self.record is not None:
             self.record.write("event", t=self.t(), event="tick_rate",
                               detail=f"{change.from_hz:.3g} -> {change.to_hz:.3g} Hz ({change.reason})")
-        if self.link is not None:
-            self.link.set_backstop(1.5 * self.loop_runner.period_s / self.config.time_scale)
 
     def _hold_in_place(self, why: str) -> None:
         """Inputs lost while in control: zero velocity (the stream keeps going), say so once."""

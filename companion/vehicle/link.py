@@ -13,9 +13,9 @@ Use::
     link.close()
 
 Threads (docs/architecture.md, "Threads and tasks"): the **receiver** (``mavlink-rx``, ``receiver.py``) is
-the only reader of the transport; it decodes, updates the state, and feeds waits (COMMAND_ACK, PARAM_VALUE,
-...) and subscribers. A control loop calls ``settle()`` once per tick to have what is queued handled before it
-reads ``state()``; between ticks datagrams wait in the socket. The **heartbeat** thread (1 Hz, onboard
+the only reader of the transport; it reads frames as they come, decodes, updates the state, and feeds waits
+(COMMAND_ACK, PARAM_VALUE, ...) and subscribers. A control loop calls ``settle()`` once per tick, before it
+reads ``state()``: it returns at once unless something is still queued. The **heartbeat** thread (1 Hz, onboard
 computer, component 191); the **setpoint streamer** thread (``link.streamer``: a setpoint at least every
 1 / ``setpoint_rate_hz``; ``set_velocity(..., send_now=True)`` sends from the caller at once); and one
 **jobs** thread, started when first needed, for the blocking follow-ups the receiver must not wait on itself
@@ -49,7 +49,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Collection, Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from companion.vehicle import rx_stamps
@@ -120,8 +120,7 @@ class LinkConfig:
     health_timeout_s: float | None = 3.0  # heartbeats stop this long after the last report_healthy()
     signing_key_path: str | None = None
     signing_link_id: int = 1
-    #: once ``settle()`` is used, the receiver still reads when no one asked for this long (wall s; the
-    #: companion sets 1.5 control periods); a link never settled reads every frame as it comes
+    #: the connection check runs after every read, and at least this often when nothing arrives (wall s)
     backstop_s: float = 0.1
     #: telemetry no one here reads, dropped by message id before decoding (UDP links; subscribing to or
     #: requesting one of them keeps it)
@@ -158,7 +157,6 @@ class VehicleLink:
         self._rates = RateMeter()
         self._loss = LossMeter()
         self._stop = threading.Event()
-        self.waiters.on_register = self._wake_receiver  # an answer is expected: read eagerly from now
         self._threads: list[threading.Thread] = []
         self._subscribers: list[tuple[frozenset[str] | None, Callable[[Any], None]]] = []
         self._sub_lock = threading.Lock()
@@ -197,7 +195,7 @@ class VehicleLink:
             self._setup_signing(self.config.signing_key_path)
         self.receive_stamps = self._transport.receive_stamps
         self._receiver = Receiver(self._transport, self._mav, self._handle, self._on_drop, self._check_connection,
-                                  self._read_eagerly, self.config.backstop_s)
+                                  self.config.backstop_s)
         self._keep_dropping(self.config.drop_messages)
         self._stop.clear()
         self._receiver.start()
@@ -658,8 +656,9 @@ class VehicleLink:
 
     # ---- the receiver's side ------------------------------------------------------------------------
     def settle(self, timeout_s: float = 0.05) -> bool:
-        """Have the receiver handle everything queued now, and wait until it has (False after ``timeout_s``
-        wall s). A control loop calls it once per tick, right before ``state()``."""
+        """Make sure everything queued now has been handled (False after ``timeout_s`` wall s): at once when
+        nothing is queued and no read is under way, else by waking the receiver and waiting for it. A
+        control loop calls it once per tick, right before ``state()``."""
         done = self._receiver.settle(timeout_s) if self._receiver is not None else False
         self._positions_settled = self.position_updates
         return done
@@ -673,30 +672,11 @@ class VehicleLink:
             return
         if self.position_updates != self._positions_settled:  # one came since the last settle: now
             callback()
-        self._wake_receiver()  # read eagerly from now
-
-    def set_backstop(self, seconds: float) -> None:
-        """How long the receiver waits for a ``settle()`` before it reads anyway (wall s;
-        ``LinkConfig.backstop_s``): the companion sets 1.5 control periods, following the governor."""
-        if not seconds > 0:
-            raise ValueError("the backstop must be positive")
-        self.config = replace(self.config, backstop_s=seconds)
-        if self._receiver is not None:
-            self._receiver.backstop_s = seconds
 
     @property
     def dropped(self) -> int:
         """Frames dropped unparsed (``LinkConfig.drop_messages``)."""
         return self._receiver.dropped if self._receiver is not None else 0
-
-    def _wake_receiver(self) -> None:
-        if self._receiver is not None:
-            self._receiver.wake()
-
-    def _read_eagerly(self) -> bool:
-        """Each frame is wanted as it comes: an answer is awaited, the autopilot is not found yet, or a
-        loop waits for a position."""
-        return self.waiters.pending or self.autopilot is None or self._position_watcher is not None
 
     def _on_drop(self, system: int, component: int, seq: int) -> None:
         if system == self.target_system:  # a dropped frame's sequence number still counts for the loss

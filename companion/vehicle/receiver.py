@@ -1,16 +1,16 @@
 """The one reader of a vehicle link: a thread that owns the transport's receiving side.
 
-Every frame the link receives is read and decoded here, on the ``mavlink-rx`` thread, and handed to the
-link's ``on_message``; nothing else reads the socket. When it reads:
+Every frame the link receives is read and decoded here, on the ``mavlink-rx`` thread, as it arrives (what
+arrives together is read in one wake-up), and handed to the link's ``on_message``; nothing else reads the
+socket. ``after_read()`` runs after each wake-up, and at least every ``backstop_s`` when nothing comes (the
+link's connection check).
 
-* **on request** (``settle()``): the control tick asks, and waits until the receiver has handled what was
-  queued at that moment, so a tick sees the newest telemetry and datagrams wait in the socket in between
-  (one wake-up per tick, not one per datagram);
-* **eagerly**, each frame as it comes, until the first ``settle()`` (a link used without a control loop), and
-  while ``eager()`` says someone needs it: an answer is awaited (COMMAND_ACK, PARAM_VALUE...), the autopilot
-  is not yet found, or the loop waits for a position to tick on;
-* **as a backstop**: when no one asked for ``backstop_s`` (a stalled or slowed tick), so the mode watch, the
-  connection check and the stream's health never wait on the loop.
+``settle()`` is for a control tick that must see everything queued before it reads the state: when nothing
+is queued and no read is under way, which is the usual case since the receiver reads as frames come, it
+returns at once, without a thread hand-over. Otherwise it wakes the receiver and waits until a read begun
+after the request has finished. (Reading only on the tick's request instead, with datagrams waiting in the
+socket in between, cost the tick a wait for the receiver on every tick: +3 ms of telemetry-to-setpoint
+latency at 4 drones, docs/benchmarks.md.)
 
 A datagram that is exactly one frame of a dropped message id is discarded unparsed (``drop_ids``; a peek
 costs ~1 µs, a decode ~20 µs), its sequence number still reported through ``on_drop`` for the loss count.
@@ -50,7 +50,6 @@ class Receiver:
         on_message: Callable[[Any, float | None], None],
         on_drop: Callable[[int, int, int], None],
         after_read: Callable[[], None],
-        eager: Callable[[], bool],
         backstop_s: float,
     ) -> None:
         self._transport = transport
@@ -58,7 +57,6 @@ class Receiver:
         self._on_message = on_message
         self._on_drop = on_drop
         self._after_read = after_read
-        self._eager = eager
         self.backstop_s = backstop_s
         self.drop_ids: set[int] = set()
         self.dropped = 0  # frames dropped unparsed
@@ -73,7 +71,6 @@ class Receiver:
         self._started = 0  # reads begun ...
         self._finished = 0  # ... and done (settle waits for one begun after its request)
         self._last_read_s = -float("inf")
-        self._settling = False  # settle() was called: reads wait for it (or the backstop) from now on
         self._thread: threading.Thread | None = None
 
     # ---- life cycle ---------------------------------------------------------------------------------
@@ -98,7 +95,7 @@ class Receiver:
 
     # ---- requests from other threads ----------------------------------------------------------------
     def wake(self) -> None:
-        """Have the thread look again now: read what is queued, and what ``eager()`` says."""
+        """Have the thread read now."""
         with self._wake_lock, contextlib.suppress(OSError):  # full: a wake-up is pending anyway
             if self._wake_w >= 0:
                 os.write(self._wake_w, b"\0")
@@ -108,12 +105,26 @@ class Receiver:
         thread = self._thread
         if thread is None or thread is threading.current_thread() or not thread.is_alive():
             return False
-        self._settling = True
         with self._cv:
             want = self._started + 1
+            idle = self._started == self._finished
+        if idle and not self._queued():  # all handled already
+            return True
         self.wake()
         with self._cv:
             return self._cv.wait_for(lambda: self._finished >= want or self._stop.is_set(), timeout_s)
+
+    def _queued(self) -> bool:
+        """Something waits in the transport now (a readiness check only: nothing is read here)."""
+        fd = self._transport.fileno()
+        if fd < 0:
+            return False
+        probe = select.poll()
+        probe.register(fd, select.POLLIN)
+        try:
+            return bool(probe.poll(0))
+        except OSError:
+            return False
 
     # ---- the thread ---------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -123,10 +134,8 @@ class Receiver:
         watch_fd = True
         idle_wakes = 0
         while not self._stop.is_set():
-            fd = self._transport.fileno() if watch_fd else -1
-            eager = fd >= 0 and (not self._settling or self._eager())
-            want = fd if eager else -1
-            if want != watched:  # registered only while frames are wanted as they come
+            want = self._transport.fileno() if watch_fd else -1
+            if want != watched:  # a new descriptor (TCP reconnected), or none
                 if watched >= 0:
                     with contextlib.suppress(KeyError, OSError):
                         poller.unregister(watched)

@@ -45,7 +45,6 @@ class FakeLink:
         self.position_updates = 0
         self.sent_now = 0  # commands the tick sent at once (send_now) rather than left to the streamer
         self.validities: list[float] = []  # each command's validity_s
-        self.backstops: list[float] = []  # VehicleLink.set_backstop calls
 
     def state(self) -> SimpleNamespace:
         at = time.monotonic() - self.position_age_s  # received and decoded at once (a stamped UDP link)
@@ -65,9 +64,6 @@ class FakeLink:
         self.commands.append((vx, vy, vz, yaw_rate))
         self.validities.append(validity_s)
         self.sent_now += int(send_now)
-
-    def set_backstop(self, seconds: float) -> None:
-        self.backstops.append(seconds)
 
 
 class FakeNode:

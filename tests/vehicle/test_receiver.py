@@ -42,9 +42,8 @@ class Rig:
         self.transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))  # port 0: the kernel picks
         self.port = self.transport._sock.getsockname()[1]
         self.got: list[tuple[str, str]] = []  # (message type, thread that handed it on)
-        self.eager = False
         self.receiver = Receiver(self.transport, _codec(key), self._on_message, lambda *a: None, lambda: None,
-                                 lambda: self.eager, backstop_s=60.0)
+                                 backstop_s=60.0)
 
     def _on_message(self, msg: Any, rx_realtime_s: float | None) -> None:
         self.got.append((msg.get_type(), threading.current_thread().name))
@@ -69,42 +68,49 @@ def peer() -> Iterator[socket.socket]:
         yield s
 
 
-def test_every_frame_is_read_on_the_receiver_thread_as_it_comes_until_the_first_settle(
-    rig: Rig, peer: socket.socket
-) -> None:
+def test_every_frame_is_read_on_the_receiver_thread_as_it_comes(rig: Rig, peer: socket.socket) -> None:
+    assert rig.receiver.settle(1.0)
     rig.send_from(peer, _heartbeat(_codec()))
-    assert wait_until(lambda: rig.got, 2.0)
+    assert wait_until(lambda: rig.got, 2.0)  # nobody settled after it came: read anyway
     assert rig.got == [("HEARTBEAT", "mavlink-rx")]
 
 
-def test_after_a_settle_datagrams_wait_in_the_socket_until_the_next_settle(rig: Rig, peer: socket.socket) -> None:
-    assert rig.receiver.settle(1.0)
-    rig.send_from(peer, _heartbeat(_codec()))
-    time.sleep(0.3)  # nobody asked, the backstop is a minute away: it waits in the socket
-    assert rig.got == []
-    assert rig.receiver.settle(1.0)  # returns once what was queued has been handled
-    assert rig.got == [("HEARTBEAT", "mavlink-rx")]
+def test_settle_returns_only_once_a_read_under_way_has_been_handled(peer: socket.socket) -> None:
+    """The tick's settle must not return while the receiver holds a frame it has not handed on yet."""
+    handling = threading.Event()
+    got: list[str] = []
 
+    def slow(msg: Any, rx_realtime_s: float | None) -> None:
+        handling.set()
+        time.sleep(0.3)
+        got.append(msg.get_type())
 
-def test_eager_reads_each_frame_at_once_even_between_settles(rig: Rig, peer: socket.socket) -> None:
-    assert rig.receiver.settle(1.0)
-    rig.eager = True  # e.g. a command waits for its ACK
-    rig.receiver.wake()
-    rig.send_from(peer, _heartbeat(_codec()))
-    assert wait_until(lambda: rig.got, 2.0)
-
-
-def test_the_backstop_reads_when_no_settle_comes(peer: socket.socket) -> None:
-    r = Rig()
-    r.receiver.backstop_s = 0.2
-    r.receiver.start()
+    transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))  # port 0: the kernel picks
+    receiver = Receiver(transport, _codec(), slow, lambda *a: None, lambda: None, backstop_s=60.0)
+    receiver.start()
     try:
-        assert r.receiver.settle(1.0)
-        r.send_from(peer, _heartbeat(_codec()))
-        assert wait_until(lambda: r.got, 2.0)
+        assert receiver.settle(1.0)  # nothing queued: at once
+        peer.sendto(_heartbeat(_codec()), transport._sock.getsockname())
+        assert handling.wait(2.0)
+        assert got == []
+        assert receiver.settle(2.0)
+        assert got == ["HEARTBEAT"]
     finally:
-        r.receiver.stop()
-        r.transport.close()
+        receiver.stop()
+        transport.close()
+
+
+def test_after_read_runs_every_backstop_when_nothing_comes() -> None:
+    checks: list[float] = []
+    transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))
+    receiver = Receiver(transport, _codec(), lambda m, t: None, lambda *a: None,
+                        lambda: checks.append(time.monotonic()), backstop_s=0.1)
+    receiver.start()
+    try:
+        assert wait_until(lambda: len(checks) >= 4, 3.0)  # the link's connection check, with no traffic
+    finally:
+        receiver.stop()
+        transport.close()
 
 
 def test_a_udpin_link_answers_only_peers_that_sent_a_validly_signed_frame(peer: socket.socket) -> None:
@@ -138,7 +144,7 @@ def test_a_datagram_of_a_dropped_id_is_not_decoded_but_its_sequence_is_reported(
     transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))  # port 0: the kernel picks
     got: list[str] = []
     receiver = Receiver(transport, _codec(), lambda m, t: got.append(m.get_type()),
-                        lambda *frame: drops.append(frame), lambda: None, lambda: False, backstop_s=60.0)
+                        lambda *frame: drops.append(frame), lambda: None, backstop_s=60.0)
     receiver.drop_ids.add(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
     receiver.start()
     try:
@@ -205,7 +211,7 @@ def test_a_tcp_link_is_read_as_frames_come_again_after_the_far_end_closed_and_it
         transport = MavfileTransport(ConnectionSpec("tcp", "127.0.0.1", server.getsockname()[1]))
         got: list[str] = []
         receiver = Receiver(transport, _codec(), lambda m, t: got.append(m.get_type()), lambda *a: None,
-                            lambda: None, lambda: False, backstop_s=60.0)  # no backstop: only eager reads
+                            lambda: None, backstop_s=60.0)  # no backstop: only reads as frames come
         receiver.start()
         try:
             first, _ = server.accept()

@@ -67,12 +67,10 @@ def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> No
 
 @pytest.mark.timeout(60)
 def test_a_commands_answer_is_read_at_once_though_the_loop_settles_seldom() -> None:
-    """A companion slowed to 2 Hz settles its link every 0.5 s, and its receiver's backstop is 0.75 s. An ACK
-    left that long in the socket would time out every try (0.5 s apart): while a command waits, the receiver
-    reads each frame as it comes, so no command is sent twice."""
+    """A companion slowed to 2 Hz settles its link every 0.5 s. An ACK left that long in the socket would time
+    out every try (0.5 s apart): the receiver reads each frame as it comes, so no command is sent twice."""
     with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
-        link.set_backstop(3.0)  # a loop that settled once, then never: the receiver reads only every 3 s
-        link.settle()
+        link.settle()  # a loop that settled once, then never
         time.sleep(0.5)
         for _ in range(5):
             link.set_message_interval("ATTITUDE", 10.0)
