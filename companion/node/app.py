@@ -136,6 +136,7 @@ class CompanionApp:
             heartbeat_timeout_s=max(1.0, 3.0 / k),
         )
         self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
+        self.link.set_tick_period(1.0 / (c.gains.rate_hz * k))  # the receiver reads just before each tick
         setpoint_loss_s: float | None = None
         if v.check_failsafe:
             report = self.link.check_failsafe(override=v.failsafe_override)
@@ -438,12 +439,14 @@ class CompanionApp:
         return float(self.link.streamer.take_recent_max_gap_s()) * self.config.time_scale
 
     def _on_rate_change(self, change: RateChange) -> None:
-        """The governor moved the tick rate: the records follow."""
+        """The governor moved the tick rate: the receiver's read before each tick and the records follow."""
         log.warning("tick rate %.3g -> %.3g Hz (%s)", change.from_hz, change.to_hz, change.reason,
                     extra={"event": "tick_rate", "from_hz": change.from_hz, "to_hz": change.to_hz})
         if self.record is not None:
             self.record.write("event", t=self.t(), event="tick_rate",
                               detail=f"{change.from_hz:.3g} -> {change.to_hz:.3g} Hz ({change.reason})")
+        if self.link is not None:
+            self.link.set_tick_period(self.loop_runner.period_s / self.config.time_scale)
 
     def _hold_in_place(self, why: str) -> None:
         """Inputs lost while in control: zero velocity (the stream keeps going), say so once."""

@@ -13,9 +13,10 @@ Use::
     link.close()
 
 Threads (docs/architecture.md, "Threads and tasks"): the **receiver** (``mavlink-rx``, ``receiver.py``) is
-the only reader of the transport; it reads frames as they come, decodes, updates the state, and feeds waits
-(COMMAND_ACK, PARAM_VALUE, ...) and subscribers. A control loop calls ``settle()`` once per tick, before it
-reads ``state()``: it returns at once unless something is still queued. The **heartbeat** thread (1 Hz, onboard
+the only reader of the transport; it decodes, updates the state, and feeds waits (COMMAND_ACK, PARAM_VALUE,
+...) and subscribers. A control loop calls ``set_tick_period`` and then ``settle()`` once per tick, before it
+reads ``state()``: the receiver reads just before each tick, so ``settle()`` usually returns at once. The
+**heartbeat** thread (1 Hz, onboard
 computer, component 191); the **setpoint streamer** thread (``link.streamer``: a setpoint at least every
 1 / ``setpoint_rate_hz``; ``set_velocity(..., send_now=True)`` sends from the caller at once); and one
 **jobs** thread, started when first needed, for the blocking follow-ups the receiver must not wait on itself
@@ -49,7 +50,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Collection, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from companion.vehicle import rx_stamps
@@ -120,7 +121,7 @@ class LinkConfig:
     health_timeout_s: float | None = 3.0  # heartbeats stop this long after the last report_healthy()
     signing_key_path: str | None = None
     signing_link_id: int = 1
-    #: the connection check runs after every read, and at least this often when nothing arrives (wall s)
+    #: the receiver reads on its own at least this often (wall s; ``set_tick_period`` makes it 1.5 periods)
     backstop_s: float = 0.1
     #: telemetry no one here reads, dropped by message id before decoding (UDP links; subscribing to or
     #: requesting one of them keeps it)
@@ -157,6 +158,7 @@ class VehicleLink:
         self._rates = RateMeter()
         self._loss = LossMeter()
         self._stop = threading.Event()
+        self.waiters.on_register = self._wake_receiver  # an answer is expected: read each frame as it comes
         self._threads: list[threading.Thread] = []
         self._subscribers: list[tuple[frozenset[str] | None, Callable[[Any], None]]] = []
         self._sub_lock = threading.Lock()
@@ -195,7 +197,7 @@ class VehicleLink:
             self._setup_signing(self.config.signing_key_path)
         self.receive_stamps = self._transport.receive_stamps
         self._receiver = Receiver(self._transport, self._mav, self._handle, self._on_drop, self._check_connection,
-                                  self.config.backstop_s)
+                                  self.config.backstop_s, eager=self._read_eagerly)
         self._keep_dropping(self.config.drop_messages)
         self._stop.clear()
         self._receiver.start()
@@ -672,6 +674,27 @@ class VehicleLink:
             return
         if self.position_updates != self._positions_settled:  # one came since the last settle: now
             callback()
+        self._wake_receiver()  # read as frames come from now
+
+    def set_tick_period(self, seconds: float) -> None:
+        """The control loop settles every ``seconds`` (wall s): the receiver reads just before each tick and
+        falls back to reading on its own 1.5 periods after its last read. The companion sets it, and again
+        whenever its governor moves the tick rate."""
+        if not seconds > 0:
+            raise ValueError("the tick period must be positive")
+        self.config = replace(self.config, backstop_s=1.5 * seconds)
+        if self._receiver is not None:
+            self._receiver.tick_period_s = seconds
+            self._receiver.backstop_s = 1.5 * seconds
+
+    def _wake_receiver(self) -> None:
+        if self._receiver is not None:
+            self._receiver.wake()
+
+    def _read_eagerly(self) -> bool:
+        """Each frame is wanted as it comes: an answer is awaited, the autopilot is not found yet, or a
+        loop waits for a position."""
+        return self.waiters.pending or self.autopilot is None or self._position_watcher is not None
 
     @property
     def dropped(self) -> int:

@@ -1,16 +1,22 @@
 """The one reader of a vehicle link: a thread that owns the transport's receiving side.
 
-Every frame the link receives is read and decoded here, on the ``mavlink-rx`` thread, as it arrives (what
-arrives together is read in one wake-up), and handed to the link's ``on_message``; nothing else reads the
-socket. ``after_read()`` runs after each wake-up, and at least every ``backstop_s`` when nothing comes (the
-link's connection check).
+Every frame the link receives is read and decoded here, on the ``mavlink-rx`` thread, and handed to the
+link's ``on_message``; nothing else reads the socket. ``after_read()`` runs after each wake-up (the link's
+connection check). When it reads:
 
-``settle()`` is for a control tick that must see everything queued before it reads the state: when nothing
-is queued and no read is under way, which is the usual case since the receiver reads as frames come, it
-returns at once, without a thread hand-over. Otherwise it wakes the receiver and waits until a read begun
-after the request has finished. (Reading only on the tick's request instead, with datagrams waiting in the
-socket in between, cost the tick a wait for the receiver on every tick: +3 ms of telemetry-to-setpoint
-latency at 4 drones, docs/benchmarks.md.)
+* **as frames come**, until a control loop first calls ``settle()`` (a link used on its own), and while
+  ``eager()`` says someone needs each frame at once: an answer is awaited (COMMAND_ACK, PARAM_VALUE...), the
+  autopilot is not yet found, or a loop waits for a position to tick on;
+* **just before the next tick** once a loop settles every ``tick_period_s``: ``PREFETCH_LEAD_S`` before one
+  period after the last ``settle()``, so datagrams wait in the socket between ticks and are read in one
+  wake-up per tick, and the tick's own ``settle()`` finds them handled;
+* **as a backstop**, ``backstop_s`` after the last read when nothing else woke it.
+
+``settle()`` makes sure what is queued has been handled before the tick reads the state: at once when
+nothing is queued and no read is under way (the usual case, thanks to the read just before the tick),
+else by waking the receiver and waiting until a read begun after the request has finished. Reading only
+on the tick's request cost a thread hand-over on every tick (+3 ms of telemetry-to-setpoint latency at 4
+drones); reading every frame as it comes, a wake-up per datagram (+25 % companion CPU): docs/benchmarks.md.
 
 A datagram that is exactly one frame of a dropped message id is discarded unparsed (``drop_ids``; a peek
 costs ~1 µs, a decode ~20 µs), its sequence number still reported through ``on_drop`` for the loss count.
@@ -36,6 +42,8 @@ log = logging.getLogger(__name__)
 MAX_CHUNKS_PER_READ = 1000
 #: a descriptor that is readable this many times in a row with nothing to read is broken: poll instead
 IDLE_WAKES_BROKEN = 1000
+#: the read before a tick comes this long before it (s): the tick's wake-up may come early by a little
+PREFETCH_LEAD_S = 0.003
 
 
 class Receiver:
@@ -51,12 +59,17 @@ class Receiver:
         on_drop: Callable[[int, int, int], None],
         after_read: Callable[[], None],
         backstop_s: float,
+        eager: Callable[[], bool] = lambda: False,
     ) -> None:
         self._transport = transport
         self._codec = codec
         self._on_message = on_message
         self._on_drop = on_drop
         self._after_read = after_read
+        self._eager = eager
+        #: the control loop's period (wall s), for the read just before each tick; None: no such read
+        self.tick_period_s: float | None = None
+        self._settled_s: float | None = None  # time.monotonic() of the last settle()
         self.backstop_s = backstop_s
         self.drop_ids: set[int] = set()
         self.dropped = 0  # frames dropped unparsed
@@ -105,10 +118,14 @@ class Receiver:
         thread = self._thread
         if thread is None or thread is threading.current_thread() or not thread.is_alive():
             return False
+        first = self._settled_s is None
+        self._settled_s = time.monotonic()
         with self._cv:
             want = self._started + 1
             idle = self._started == self._finished
         if idle and not self._queued():  # all handled already
+            if first:
+                self.wake()  # reads wait for the ticks from now on: the thread must know before its next wait
             return True
         self.wake()
         with self._cv:
@@ -134,15 +151,24 @@ class Receiver:
         watch_fd = True
         idle_wakes = 0
         while not self._stop.is_set():
-            want = self._transport.fileno() if watch_fd else -1
-            if want != watched:  # a new descriptor (TCP reconnected), or none
+            settled = self._settled_s
+            eager = settled is None or self._eager()
+            want = self._transport.fileno() if watch_fd and eager else -1
+            if want != watched:  # frames wanted as they come or not, a new descriptor (TCP reconnected)
                 if watched >= 0:
                     with contextlib.suppress(KeyError, OSError):
                         poller.unregister(watched)
                 if want >= 0:
                     poller.register(want, select.POLLIN)
                 watched = want
-            wait_s = max(0.0, self._last_read_s + self.backstop_s - time.monotonic())
+            deadline = self._last_read_s + self.backstop_s
+            period = self.tick_period_s
+            if settled is not None and period:  # just before the next tick, not yet read for
+                ahead = settled + period - PREFETCH_LEAD_S
+                if ahead <= self._last_read_s:
+                    ahead += period * (1 + int((self._last_read_s - ahead) // period))
+                deadline = min(deadline, ahead)
+            wait_s = max(0.0, deadline - time.monotonic())
             try:
                 events = poller.poll(wait_s * 1000.0)
             except OSError:  # interrupted, or a descriptor closed under us: read what there is, go on

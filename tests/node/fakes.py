@@ -45,6 +45,7 @@ class FakeLink:
         self.position_updates = 0
         self.sent_now = 0  # commands the tick sent at once (send_now) rather than left to the streamer
         self.validities: list[float] = []  # each command's validity_s
+        self.tick_periods: list[float] = []  # VehicleLink.set_tick_period calls
 
     def state(self) -> SimpleNamespace:
         at = time.monotonic() - self.position_age_s  # received and decoded at once (a stamped UDP link)
@@ -58,6 +59,9 @@ class FakeLink:
 
     def settle(self) -> bool:
         return True
+
+    def set_tick_period(self, seconds: float) -> None:
+        self.tick_periods.append(seconds)
 
     def set_velocity(self, vx: float, vy: float, vz: float, yaw_rate: float, validity_s: float = 0.5,
                      send_now: bool = False) -> None:

@@ -23,7 +23,7 @@ def test_good_telemetry_is_acted_on(tmp_path: Path) -> None:  # the positive con
     assert link.sent_now == len(link.commands) == 1  # sent by the tick itself, not left to the streamer
 
 
-def test_a_governed_slower_rate_reaches_the_command_validity_and_the_record(tmp_path: Path) -> None:
+def test_a_governed_slower_rate_reaches_the_command_validity_the_receiver_and_the_record(tmp_path: Path) -> None:
     from companion.node.governor import RateChange
 
     link = FakeLink()
@@ -32,6 +32,7 @@ def test_a_governed_slower_rate_reaches_the_command_validity_and_the_record(tmp_
     assert link.validities[-1] == pytest.approx(0.5)  # at the nominal 10 Hz: 0.5 s
     app.loop_runner.period_s = 0.5  # what FixedRateLoop does on a change, before it reports it
     app._on_rate_change(RateChange(2.5, 2.0, "late"))
+    assert link.tick_periods == [pytest.approx(0.5)]  # the receiver's read before each tick follows it
     app._tick(100.6, 0.5)
     assert link.validities[-1] == pytest.approx(0.75)  # a command outlives the period it must cover
     assert math.hypot(*link.commands[-1][:2]) > 0.1

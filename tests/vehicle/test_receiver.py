@@ -68,11 +68,47 @@ def peer() -> Iterator[socket.socket]:
         yield s
 
 
-def test_every_frame_is_read_on_the_receiver_thread_as_it_comes(rig: Rig, peer: socket.socket) -> None:
-    assert rig.receiver.settle(1.0)
+def test_every_frame_is_read_on_the_receiver_thread_as_it_comes_until_a_loop_settles(
+    rig: Rig, peer: socket.socket
+) -> None:
     rig.send_from(peer, _heartbeat(_codec()))
-    assert wait_until(lambda: rig.got, 2.0)  # nobody settled after it came: read anyway
+    assert wait_until(lambda: rig.got, 2.0)
     assert rig.got == [("HEARTBEAT", "mavlink-rx")]
+
+
+def test_once_a_loop_settles_datagrams_wait_for_the_read_just_before_its_next_tick(
+    rig: Rig, peer: socket.socket
+) -> None:
+    rig.receiver.tick_period_s = 0.6
+    assert rig.receiver.settle(1.0)  # a tick now: the next one in 0.6 s
+    t0 = time.monotonic()
+    time.sleep(0.05)  # the wake-up that tells the thread so
+    rig.send_from(peer, _heartbeat(_codec()))
+    time.sleep(0.3)
+    assert rig.got == []  # waiting in the socket: no wake-up per datagram between ticks
+    assert wait_until(lambda: rig.got, 2.0, interval_s=0.005)
+    read_after_s = time.monotonic() - t0
+    assert 0.5 < read_after_s < 0.7  # just before the next tick (0.6 s), not at the 60 s backstop
+    assert rig.receiver.settle(1.0)  # the tick: already handled
+
+
+def test_eager_reads_each_frame_at_once_even_between_ticks(peer: socket.socket) -> None:
+    eager = [False]
+    transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))
+    got: list[str] = []
+    receiver = Receiver(transport, _codec(), lambda m, t: got.append(m.get_type()), lambda *a: None,
+                        lambda: None, backstop_s=60.0, eager=lambda: eager[0])
+    receiver.start()
+    try:
+        assert receiver.settle(1.0)
+        eager[0] = True  # e.g. a command waits for its ACK (the link wakes the receiver when one starts)
+        receiver.wake()
+        time.sleep(0.05)
+        peer.sendto(_heartbeat(_codec()), transport._sock.getsockname())
+        assert wait_until(lambda: got, 2.0)
+    finally:
+        receiver.stop()
+        transport.close()
 
 
 def test_settle_returns_only_once_a_read_under_way_has_been_handled(peer: socket.socket) -> None:
@@ -86,7 +122,8 @@ def test_settle_returns_only_once_a_read_under_way_has_been_handled(peer: socket
         got.append(msg.get_type())
 
     transport = UdpTransport(ConnectionSpec("udpin", "127.0.0.1", 0))  # port 0: the kernel picks
-    receiver = Receiver(transport, _codec(), slow, lambda *a: None, lambda: None, backstop_s=60.0)
+    receiver = Receiver(transport, _codec(), slow, lambda *a: None, lambda: None, backstop_s=60.0,
+                        eager=lambda: True)
     receiver.start()
     try:
         assert receiver.settle(1.0)  # nothing queued: at once
