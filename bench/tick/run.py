@@ -141,6 +141,7 @@ def latency_bench(core: ControlCore, sc: Scenario, rank: int, ticks: int, loop: 
     with sim:
         link = VehicleLink(LinkConfig(f"udpin://127.0.0.1:{port}",
                                       origin=GeodeticOrigin(47.397742, 8.545594, 488.0))).open(timeout_s=10.0)
+        link.set_tick_period(0.1)  # as the companion: the receiver reads just before each 10 Hz tick
         try:
             if not link.receive_stamps:
                 raise SystemExit("this machine gives no kernel receive stamps: latency not measurable here")
