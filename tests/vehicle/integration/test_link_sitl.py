@@ -81,7 +81,8 @@ def test_a_commands_answer_is_read_at_once_though_the_loop_settles_seldom() -> N
 @pytest.mark.timeout(60)
 def test_one_thread_reads_the_socket_and_nothing_is_set_for_the_process(monkeypatch: pytest.MonkeyPatch) -> None:
     """Commands, parameter reads, settles from the caller and a position watch: every read of the transport
-    happens on the receiver thread, and opening the link sets no process-wide pymavlink switch."""
+    happens on the receiver thread, so does the watch's callback (but for a catch-up call when it is set),
+    and opening the link sets no process-wide pymavlink switch."""
     monkeypatch.delenv("MAVLINK20", raising=False)
     with start_vehicle_model("ardupilot") as sitl, open_link(sitl) as link:
         assert "MAVLINK20" not in os.environ
@@ -104,7 +105,10 @@ def test_one_thread_reads_the_socket_and_nothing_is_set_for_the_process(monkeypa
         for _ in range(5):
             assert link.settle(1.0)
             time.sleep(0.05)
-        assert readers == {"mavlink-rx"} and set(positions) == {"mavlink-rx"}
+        assert readers == {"mavlink-rx"}
+        # the watcher runs on the receiver, but once from the caller if a position came before it was set
+        assert positions.count("mavlink-rx") >= 2 and set(positions) <= {"mavlink-rx", "MainThread"}
+        assert positions.count("MainThread") <= 1 and positions[1:].count("MainThread") == 0
 
 
 @pytest.mark.timeout(60)
