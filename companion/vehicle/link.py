@@ -198,7 +198,7 @@ class VehicleLink:
         self.receive_stamps = self._transport.receive_stamps
         self._receiver = Receiver(self._transport, self._mav, self._handle, self._on_drop, self._check_connection,
                                   self.config.backstop_s, eager=self._read_eagerly)
-        self._keep_dropping(self.config.drop_messages)
+        self._receiver.drop_ids.update(self._known_ids(self.config.drop_messages))
         self._stop.clear()
         self._receiver.start()
         # udpout: the far end (a mavlink-router UDP server endpoint, a GCS) may answer only once it has heard
@@ -705,13 +705,10 @@ class VehicleLink:
         if system == self.target_system:  # a dropped frame's sequence number still counts for the loss
             self._loss.observe(component, seq)
 
-    def _keep_dropping(self, names: Iterable[str]) -> None:
-        if self._receiver is None:
-            return
-        for name in names:
-            mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None)
-            if mid is not None:
-                self._receiver.drop_ids.add(int(mid))
+    def _known_ids(self, names: Iterable[str]) -> set[int]:
+        """The message ids of those names the dialect knows."""
+        ids = (getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None) for name in names)
+        return {int(mid) for mid in ids if mid is not None}
 
     def _keep(self, names: frozenset[str] | tuple[str, ...] | None) -> None:
         """Stop dropping these message types (None: all)."""
@@ -719,11 +716,8 @@ class VehicleLink:
             return
         if names is None:
             self._receiver.drop_ids.clear()
-            return
-        for name in names:
-            mid = getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}", None)
-            if mid is not None:
-                self._receiver.drop_ids.discard(int(mid))
+        else:
+            self._receiver.drop_ids.difference_update(self._known_ids(names))
 
     def _run_job(self, fn: Callable[[], None]) -> None:
         """Run a blocking follow-up off the receiver (which must keep reading for it to finish)."""

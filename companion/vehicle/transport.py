@@ -17,12 +17,13 @@ import contextlib
 import socket
 import threading
 import time
+from collections.abc import Callable
 from typing import Any, NamedTuple, Protocol
 
 from companion.vehicle import rx_stamps
 from companion.vehicle.connection import ConnectionSpec
 
-UDP_MAX_DATAGRAM = 65535  # as pymavlink's mavudp reads
+READ_MAX_BYTES = 65535  # one UDP datagram at most, as pymavlink's mavudp reads; on TCP/serial what is there
 #: a udpin peer silent this long is no longer answered, unless it is the only one (as mavudp with a timeout)
 PEER_TIMEOUT_S = 10.0
 
@@ -74,7 +75,7 @@ class UdpTransport:
 
     datagrams = True
 
-    def __init__(self, spec: ConnectionSpec, clock: Any = time.monotonic) -> None:
+    def __init__(self, spec: ConnectionSpec, clock: Callable[[], float] = time.monotonic) -> None:
         if spec.scheme not in ("udpin", "udpout"):
             raise ValueError(f"not a UDP connection: {spec}")
         family = socket.AF_INET6 if ":" in spec.host else socket.AF_INET
@@ -108,9 +109,9 @@ class UdpTransport:
     def read(self) -> Chunk | None:
         try:
             if self.receive_stamps:
-                data, address, stamp = rx_stamps.recv_stamped(self._sock, UDP_MAX_DATAGRAM)
+                data, address, stamp = rx_stamps.recv_stamped(self._sock, READ_MAX_BYTES)
                 return Chunk(data, address, stamp)
-            data, address = self._sock.recvfrom(UDP_MAX_DATAGRAM)
+            data, address = self._sock.recvfrom(READ_MAX_BYTES)
             return Chunk(data, address, None)
         except (BlockingIOError, InterruptedError):
             return None
@@ -175,7 +176,7 @@ class MavfileTransport:
 
     def read(self) -> Chunk | None:
         with self._lock:
-            data = self._file.recv(UDP_MAX_DATAGRAM)  # what is there (without n: what pymavlink's parser needs)
+            data = self._file.recv(READ_MAX_BYTES)  # what is there (without n: what pymavlink's parser needs)
         return Chunk(bytes(data), None, None) if data else None
 
     def confirm_peer(self, address: Address | None) -> None:
