@@ -26,29 +26,29 @@ def _rates(v: Vehicle, clock: list[float], heights_m: tuple[float, ...], climbin
         clock[0] += 0.02
         v.step(clock[0], 0.02)
         for h in heights_m:
-            if h not in seen and (-v.d >= h if climbing else -v.d <= h):
-                seen[h] = -v.vd if climbing else v.vd
+            if h not in seen and (-v.af.d >= h if climbing else -v.af.d <= h):
+                seen[h] = -v.af.vd if climbing else v.af.vd
     return seen
 
 
 def test_px4_takeoff_climbs_at_mpc_tko_speed_capped_below_land_alt1_then_at_the_climb_limit() -> None:
     v, clock = _vehicle("px4", MPC_TKO_SPEED=4.0)  # above MPC_Z_VEL_MAX_UP (3): PX4 caps it
-    v.armed, v.landed = True, True
-    assert v._cmd_takeoff(v.cfg.home_alt_m + 30.0) == 0
+    v.af.armed, v.af.landed = True, True
+    assert v.autopilot.takeoff(v.cfg.home_alt_m + 30.0) == 0
     rates = _rates(v, clock, climbing=True, heights_m=(6.0, 20.0))
     assert rates[6.0] == pytest.approx(3.0, abs=0.05)
     assert rates[20.0] == pytest.approx(3.0, abs=0.05)
 
     v, clock = _vehicle("px4")  # defaults: MPC_TKO_SPEED 1.5 below 10 m, MPC_Z_VEL_MAX_UP 3 above
-    v.armed, v.landed = True, True
-    assert v._cmd_takeoff(v.cfg.home_alt_m + 30.0) == 0
+    v.af.armed, v.af.landed = True, True
+    assert v.autopilot.takeoff(v.cfg.home_alt_m + 30.0) == 0
     rates = _rates(v, clock, climbing=True, heights_m=(6.0, 20.0))
     assert rates[6.0] == pytest.approx(1.5, abs=0.05)
     assert rates[20.0] == pytest.approx(3.0, abs=0.05)
 
 
 def _airborne(v: Vehicle, height_m: float) -> None:
-    v.armed, v.landed, v.d = True, False, -height_m
+    v.af.armed, v.af.landed, v.af.d = True, False, -height_m
 
 
 def test_px4_lands_at_the_descent_limit_high_up_blending_to_mpc_land_speed() -> None:
@@ -64,8 +64,8 @@ def test_px4_lands_at_the_descent_limit_high_up_blending_to_mpc_land_speed() -> 
     rates = _rates(v, clock, climbing=False, heights_m=(20.0, 7.5, 3.0))
     assert rates[20.0] == pytest.approx(1.5, abs=0.05)
     assert 0.8 < rates[7.5] < 1.4  # on its way down the blend (the velocity lags the command a little)
-    v.d = -7.5
-    assert v._land_descent_m_s(1.5) == pytest.approx(1.1)  # halfway between MPC_LAND_ALT2 and MPC_LAND_ALT1
+    v.af.d = -7.5
+    assert v.autopilot.land_descent_m_s(7.5, 1.5) == pytest.approx(1.1)  # halfway between MPC_LAND_ALT2 and MPC_LAND_ALT1
     assert rates[3.0] == pytest.approx(0.7, abs=0.05)
 
 

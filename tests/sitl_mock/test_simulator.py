@@ -52,20 +52,21 @@ def test_every_message_builder_and_wind_noise(autopilot: str) -> None:
     """Every message the vehicle can send packs, with wind, noise, GPS loss and in flight."""
     from pymavlink.dialects.v20 import common as mavlink2
 
+    from sitl_mock.messages import BUILDERS
     from sitl_mock.vehicle import Vehicle
 
     clock = [0.0]
     cfg = VehicleConfig(autopilot=autopilot, wind_ne_m_s=(3.0, -1.0), position_noise_m=0.5)  # type: ignore[arg-type]
     v = Vehicle(cfg, SimConfig(), lambda: clock[0], LocalTangentPlane(47.0, 8.0, 400.0))
-    v.armed = True
-    v.d, v.landed = -10.0, False
+    v.af.armed = True
+    v.af.d, v.af.landed = -10.0, False
     enc = mavlink2.MAVLink(None, 1, 1)
     for gps_loss in (False, True):
         v.faults.gps_loss = gps_loss
         for _ in range(20):
             clock[0] += 0.02
             v.step(clock[0], 0.02)
-        for mid, (builder, _) in v.builders.items():
-            buf = builder().pack(enc)
+        for mid, (builder, _) in BUILDERS.items():
+            buf = builder(v).pack(enc)
             assert len(buf) > 10, mid
     assert v.truth()["vx"] != 0.0  # the wind pushed it a little
