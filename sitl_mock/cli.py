@@ -104,11 +104,15 @@ def _parse_params(items: tuple[str, ...], instances: int) -> list[dict[str, floa
               help="Override an autopilot parameter: NAME=VALUE (every vehicle) or I:NAME=VALUE (vehicle I, 0-based).")
 @click.option("--wind", default="0,0", show_default=True, help="Wind N,E (m/s).")
 @click.option("--position-noise", default=0.0, show_default=True, help="1-sigma noise on reported positions (m).")
+@click.option("--rc", type=click.Choice(["absent", "present"]), default="absent", show_default=True,
+              help="A transmitter: absent (flown by the companion alone) or present (a pilot's, bound and on).")
+@click.option("--rc-throttle", default=0.5, show_default=True, type=click.FloatRange(0.0, 1.0),
+              help="The transmitter's throttle stick, 0 (down) .. 1 (up); 0.5 is centred.")
 def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: float, base_port: int,
          local_port_base: int, gcs_port: int, gcs_local_port_base: int, signing_key: str | None,
          control_port: int, truth_path: str | None, truth_rate: float, loss_pct: float, latency_ms: float,
          jitter_ms: float, camera_range_zoom_only: bool, camera_proxy: bool, focal_range: str, params: tuple[str, ...],
-         wind: str, position_noise: float) -> None:
+         wind: str, position_noise: float, rc: str, rc_throttle: float) -> None:
     """The MAVLink vehicle model: N PX4- or ArduPilot-flavoured multicopters with gimbal and camera.
 
     Prints one line "READY ..." on stdout when every vehicle's sockets are bound; stops on SIGINT/SIGTERM.
@@ -133,7 +137,7 @@ def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: fl
             target_port=base_port + i, local_port=local_port_base + i if local_port_base else 0,
             gcs_port=gcs_port, gcs_local_port=gcs_local_port_base + i if gcs_port and gcs_local_port_base else 0,
             camera=cam, camera_proxy=camera_proxy, params=overrides[i], wind_ne_m_s=(wn, we),
-            position_noise_m=position_noise,
+            position_noise_m=position_noise, rc_present=rc == "present", rc_throttle=rc_throttle,
             loss_pct=loss_pct, latency_ms=latency_ms, jitter_ms=jitter_ms))
     try:
         sim_cfg = SimConfig(speed=speed, control_port=control_port, truth_path=truth_path,

@@ -101,7 +101,7 @@ class CommandHandler:
         if cmd in (mavlink2.MAV_CMD_NAV_LAND, mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH):
             if not v.af.armed or v.af.landed:
                 return ap.refused, None
-            v.set_mode(ap.land_mode if cmd == mavlink2.MAV_CMD_NAV_LAND else ap.rtl_mode)
+            v.command_mode(ap.land_mode if cmd == mavlink2.MAV_CMD_NAV_LAND else ap.rtl_mode)
             return ACCEPTED, None
         if cmd == CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(int_param(p[0]), p[1], COMP_AUTOPILOT, link), None

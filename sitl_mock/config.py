@@ -77,6 +77,8 @@ class VehicleConfig:
     latency_ms: float = 0.0
     jitter_ms: float = 0.0
     seed: int | None = None
+    rc_present: bool = False  # a transmitter is on (False: flown without one, as a companion swarm usually is)
+    rc_throttle: float = 0.5  # its throttle stick, 0 (down) .. 1 (up); 0.5 is centred
 
     @property
     def sysid(self) -> int:

@@ -12,6 +12,7 @@ or ``{"id": 7, "ok": false, "error": "..."}``. One datagram each way. Operations
   drop_ack_for, drop_ack_count) -> the fault state; keys left out are unchanged
 - ``clear_faults`` (instance)
 - ``pilot_mode`` (instance, mode) -> MAV_RESULT of the takeover (a pilot's mode change)
+- ``set_rc`` (instance, present, throttle) -> the transmitter: switched on or off, its throttle stick 0..1
 - ``set_param`` (instance, name, value) / ``get_param`` (instance, name)
 - ``stats`` -> tick lateness and per-vehicle message counts
 """
@@ -122,6 +123,15 @@ class ControlServer(asyncio.DatagramProtocol):
             if name is None:
                 raise ValueError(f"unknown mode {req['mode']!r} for {v.cfg.autopilot}")
             return {"result": v.request_mode(name, pilot=True), "mode": v.mode}
+        if op == "set_rc":  # a pilot's transmitter switched on or off, or its throttle stick moved
+            if "present" in req:
+                v.rc_present = bool(req["present"])
+            if "throttle" in req:
+                throttle = float(req["throttle"])
+                if not 0.0 <= throttle <= 1.0:
+                    raise ValueError("throttle must be 0..1")
+                v.rc_throttle = throttle
+            return {"present": v.rc_present, "throttle": v.rc_throttle}
         if op == "set_param":
             v.set_param(str(req["name"]), float(req["value"]))
             return {"name": req["name"], "value": v.params[str(req["name"])]}
@@ -191,6 +201,15 @@ class ControlClient:
 
     def pilot_mode(self, instance: int, mode_name: str) -> dict[str, Any]:
         return self.request("pilot_mode", instance=instance, mode=mode_name)
+
+    def set_rc(self, instance: int, present: bool | None = None, throttle: float | None = None) -> dict[str, Any]:
+        """Switch a pilot's transmitter on or off (``present``) or move its throttle stick (0..1)."""
+        kw: dict[str, Any] = {}
+        if present is not None:
+            kw["present"] = present
+        if throttle is not None:
+            kw["throttle"] = throttle
+        return self.request("set_rc", instance=instance, **kw)
 
     def set_param(self, instance: int, name: str, value: float) -> dict[str, Any]:
         return self.request("set_param", instance=instance, name=name, value=value)

@@ -36,6 +36,8 @@ def heartbeat(v: Vehicle) -> Any:
     else:
         base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
     status = mavlink2.MAV_STATE_ACTIVE if v.af.armed else mavlink2.MAV_STATE_STANDBY
+    if v.af.armed and v.autopilot.in_failsafe:
+        status = mavlink2.MAV_STATE_CRITICAL  # PX4 HEARTBEAT.hpp; ArduPilot vehicle_system_status
     return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, v.autopilot.mav_autopilot, base,
                                               v.autopilot.custom_mode(v.mode), status, 3)
 

@@ -14,7 +14,12 @@ PX4_PARAMS: dict[str, tuple[float, int]] = {
     "MIS_TAKEOFF_ALT": (2.5, REAL32),  # m above home
     "COM_DISARM_PRFLT": (10.0, REAL32),  # s armed on the ground before auto-disarm (<= 0: off)
     "COM_DISARM_LAND": (2.0, REAL32),  # s after landing before auto-disarm (<= 0: off)
-    "NAV_DLL_ACT": (0, INT32),  # data-link loss: 0 off, 1 Hold, 2 RTL, 3 Land
+    "NAV_DLL_ACT": (0, INT32),  # data-link loss: 0 off, 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm
+    "NAV_RCL_ACT": (2, INT32),  # RC loss: 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm
+    "COM_RC_IN_MODE": (3, INT32),  # 0 RC, 1 joystick, 2 RC or joystick, 3 keep first, 4 stick input disabled
+    "COM_RCL_EXCEPT": (0, INT32),  # RC loss ignored in: bit 0 Mission, 1 Hold, 2 Offboard
+    "COM_RC_LOSS_T": (0.5, REAL32),  # s
+    "COM_FAIL_ACT_T": (5.0, REAL32),  # s in Hold before a failsafe's Return or Land (0: none)
     "COM_DL_LOSS_T": (10, INT32),  # s
     "GF_ACTION": (2, INT32),  # geofence breach: 0 none, 1 warn, 2 Hold, 3 RTL, 4 Terminate, 5 Land
     "GF_MAX_HOR_DIST": (0.0, REAL32),  # m from home (0: off)
@@ -37,6 +42,15 @@ PX4_PARAMS: dict[str, tuple[float, int]] = {
 ARDUPILOT_PARAMS: dict[str, tuple[float, int]] = {
     "GUID_TIMEOUT": (3.0, REAL32),  # s without velocity targets before GUIDED stops (stays GUIDED)
     "FS_GCS_ENABLE": (0, INT8),  # 0 off, 1 RTL, 2 continue mission/RTL, 3 SmartRTL/RTL, 5 Land
+    "FS_THR_ENABLE": (1, INT8),  # RC (throttle) failsafe: 0 off, 1 RTL, 3 Land, 4/5 SmartRTL, 7 Brake or Land
+    "FS_OPTIONS": (16, INT32),  # bit 2 continue in GUIDED on RC loss, bit 4 continue in pilot modes on GCS loss
+    "RC_FS_TIMEOUT": (1.0, REAL32),  # s without RC before the radio failsafe
+    "SYSID_MYGCS": (255, INT16),  # the ground station whose heartbeats keep the GCS failsafe quiet
+    "BATT_FS_LOW_ACT": (0, INT8),  # low battery: 0 warn only, 1 Land, 2 RTL, 3/4 SmartRTL, 5 Terminate
+    "ARMING_CHECK": (1, INT32),  # 1: all pre-arm checks (RC among them)
+    "PILOT_SPEED_UP": (250, INT16),  # cm/s: full throttle stick in LOITER / ALT_HOLD / POSHOLD
+    "PILOT_SPEED_DN": (0, INT16),  # cm/s: throttle stick down (0: PILOT_SPEED_UP)
+    "THR_DZ": (100, INT16),  # the throttle stick's dead zone about mid (of 1000)
     "FS_GCS_TIMEOUT": (5.0, REAL32),  # s
     "FENCE_ENABLE": (0, INT8),
     "FENCE_ACTION": (1, INT8),  # 0 report, 1 RTL/Land, 2 Land, 4 Brake

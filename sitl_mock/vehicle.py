@@ -17,6 +17,7 @@ import math
 import random
 from collections import deque
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -35,9 +36,6 @@ from .mavlink_io import MavlinkIO
 from .messages import COMP_CAMERA
 from .navigation import Navigator
 from .params import ParamStore
-
-#: seconds without a position estimate before the vehicle lands
-GPS_LOSS_LAND_S = 1.0
 
 
 class Vehicle:
@@ -68,7 +66,8 @@ class Vehicle:
         self.guided_stop_t: float | None = None  # sim time GUID_TIMEOUT last stopped the vehicle
         self._landed_since: float | None = None
         self._gps_lost_since: float | None = None
-        self._fence_breached = False
+        self.rc_present = cfg.rc_present  # a transmitter is on and its receiver bound
+        self.rc_throttle = cfg.rc_throttle  # its throttle stick, 0 (down) .. 1 (up)
         self.events: deque[str] = deque(maxlen=50)
         self._geo_cache_t = -1.0
         self._geo: tuple[float, float, float] = (lat, lon, cfg.home_alt_m)
@@ -150,8 +149,14 @@ class Vehicle:
             after = self.autopilot.mode_after_takeoff
             if after is not None:
                 held = self.nav.hold
-                self.set_mode(after)
+                self.command_mode(after)
                 self.nav.hold = held
+        climb = self.autopilot.pilot_climb_m_s() if self.behaviour == M.HOLD else None
+        if climb is not None and self.af.armed:
+            # the pilot's throttle stick flies the height; the hold point follows it
+            guidance = replace(guidance, vd_m_s=-climb)
+            if self.nav.hold is not None:
+                self.nav.hold = (self.nav.hold[0], self.nav.hold[1], self.af.d)
         if self.af.step(dt, guidance, limits):
             self.event("Landed")
 
@@ -181,8 +186,13 @@ class Vehicle:
             return ap.refused
         if b == M.TAKEOFF:
             self.nav.takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
-        self.set_mode(name, "pilot" if pilot else "")
+        self.command_mode(name, "pilot" if pilot else "")
         return mavlink2.MAV_RESULT_ACCEPTED
+
+    def command_mode(self, mode: str, reason: str = "") -> None:
+        """A mode selected by a pilot, a ground station or the companion (not by a failsafe)."""
+        self.set_mode(mode, reason)
+        self.autopilot.on_mode_commanded(mode)
 
     def arm(self) -> None:
         self.af.armed = True
@@ -198,33 +208,16 @@ class Vehicle:
     # ---- what every stack does ----------------------------------------------------------------
     def _logic(self, t: float) -> None:
         af = self.af
-        airborne = af.armed and not af.landed
-        self.autopilot.check_failsafes(t, airborne)
-        self._position_loss(t, airborne)
-        self._geofence(airborne)
-        self._auto_disarm(t)
-
-    def _position_loss(self, t: float, airborne: bool) -> None:
-        """No position estimate: land."""
         if not self.faults.gps_loss:
             self._gps_lost_since = None
-            return
-        if self._gps_lost_since is None:
+        elif self._gps_lost_since is None:
             self._gps_lost_since = t
-        elif airborne and t - self._gps_lost_since > GPS_LOSS_LAND_S and self.behaviour != M.LAND:
-            self.failsafe_reason = "GPS lost"
-            self.set_mode(self.autopilot.land_mode, "position lost")
+        self.autopilot.check_failsafes(t, af.armed and not af.landed)
+        self._auto_disarm(t)
 
-    def _geofence(self, airborne: bool) -> None:
-        af = self.af
-        fence = self.autopilot.geofence(math.hypot(af.n, af.e), af.height_m)
-        if fence.breached and not self._fence_breached and airborne:
-            self.failsafe_reason = "geofence"
-            if fence.terminate:
-                self.disarm("geofence terminate")
-            elif fence.mode and self.behaviour not in (M.LAND, M.RTL):
-                self.set_mode(fence.mode, "geofence breach")
-        self._fence_breached = fence.breached
+    def position_lost_for_s(self, t: float) -> float:
+        """How long the vehicle has had no position estimate (0: it has one)."""
+        return 0.0 if self._gps_lost_since is None else t - self._gps_lost_since
 
     def _auto_disarm(self, t: float) -> None:
         af = self.af
@@ -283,7 +276,8 @@ class Vehicle:
             "setpoint_age_s": self.now() - self.last_setpoint_t if last_sp is not None else None,
             "last_setpoint_t": last_sp,
             "mode_since": self.mode_since, "guided_timeout_stop_t": self.guided_stop_t,
-            "failsafe": self.failsafe_reason,
+            "failsafe": self.failsafe_reason, "in_failsafe": self.autopilot.in_failsafe,
+            "rc_present": self.rc_present, "rc_throttle": self.rc_throttle,
             "faults": self.faults.as_dict(self.now()),
             "links": [lk.stats() for lk in self.links],
             "params": dict(self.params.values),

@@ -57,6 +57,10 @@ COMPANION_NICE = 10
 SWARM = "sim"
 
 
+#: the parameters of a vehicle flown without a transmitter (docs/vehicle.md)
+NO_TRANSMITTER_PARAMS: dict[str, tuple[str, ...]] = {"ardupilot": ("FS_THR_ENABLE=0",)}
+
+
 @dataclass
 class SwarmOptions:
     """How to run the full simulation (ports as docs/cli.md "Ports" unless given)."""
@@ -181,7 +185,9 @@ class Swarm:
                            "--speed", f"{o.speed:g}", "--base-port", str(o.base_port),
                            "--local-port-base", str(o.local_port_base), "--gcs-port", str(o.gcs_port),
                            "--control-port", str(control))
-        for p in self.sitl_params:
+        # a swarm flown by its companions, without transmitters: ArduPilot's throttle failsafe off, as
+        # docs/vehicle.md says to set it (or it refuses to arm: "RC not found"); --sitl-param may override
+        for p in (*NO_TRANSMITTER_PARAMS.get(o.autopilot, ()), *self.sitl_params):
             argv += ["--param", p]
         if o.mavlink_loss_pct > 0:
             argv += ["--loss", f"{o.mavlink_loss_pct:g}"]

@@ -8,8 +8,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from pymavlink.dialects.v20 import common as mavlink2
-
 from .. import modes as M
 from ..airframe import Limits
 from ..streams import DEFAULT_RATES_HZ
@@ -119,7 +117,7 @@ class Autopilot(ABC):
     # ---- failsafes ----------------------------------------------------------------------------
     @abstractmethod
     def check_failsafes(self, t: float, airborne: bool) -> None:
-        """The stack's own failsafes (setpoint loss, data-link loss), run once per step."""
+        """The stack's own failsafes (setpoint, RC, data-link and position loss, geofence), once per step."""
 
     @abstractmethod
     def geofence(self, horizontal_m: float, height_m: float) -> FenceCheck:
@@ -129,11 +127,21 @@ class Autopilot(ABC):
     def auto_disarm_delay_s(self, behaviour: str, took_off: bool) -> float:
         """Seconds armed on the ground before the stack disarms (<= 0: never)."""
 
+    @abstractmethod
     def on_heartbeat(self, msg: Any) -> None:
-        """A heartbeat from another system: a ground station's keeps the data-link failsafe quiet."""
-        if msg.get_srcSystem() != self.v.sysid and msg.type in (mavlink2.MAV_TYPE_GCS,
-                                                                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER):
-            self.last_gcs_heartbeat_t = self.v.now()
+        """A heartbeat: the ground station's keeps the data-link failsafe quiet."""
+
+    def on_mode_commanded(self, mode: str) -> None:  # noqa: B027 (a stack that keeps no intention ignores it)
+        """A pilot, ground station or companion selected ``mode`` (not a failsafe)."""
+
+    @property
+    def in_failsafe(self) -> bool:
+        """A failsafe action is being flown (HEARTBEAT.system_status CRITICAL)."""
+        return False
+
+    def pilot_climb_m_s(self) -> float | None:
+        """The climb rate (m/s) the pilot's throttle stick asks for in this mode; None: sticks not flown."""
+        return None
 
     # ---- parameters and identity --------------------------------------------------------------
     def accepts_param_set(self, name: str, param_type: int) -> bool:

@@ -6,7 +6,7 @@ Each behaviour cites the PX4 source it follows in docs/sitl.md's fidelity table.
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -15,21 +15,32 @@ from ..airframe import Limits
 from ..navigation import NAN, Setpoint
 from ..params import REAL32
 from .base import Autopilot, FenceCheck, int_param
+from .px4_failsafe import (
+    ACTION_MODE,
+    MOTORS_OFF,
+    Action,
+    ActionOptions,
+    FailsafeFramework,
+    from_gf_act,
+    from_nav_dll_or_rcl_act,
+    from_offboard_loss_act,
+)
+
+if TYPE_CHECKING:
+    from ..vehicle import Vehicle
 
 TEMP_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
 DENIED = mavlink2.MAV_RESULT_DENIED
 ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
 
-#: COM_OBL_RC_ACT -> the mode PX4 falls back to (failsafe.cpp, fromOffboardLossActParam). 2 is Stabilized,
-#: flown here as Position (the model has no Stabilized flight); 6 Terminate and 7 Disarm stop the motors;
-#: an undefined value falls back to Position.
-OFFBOARD_LOSS_MODE = {0: "POSCTL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LOITER"}
-OFFBOARD_LOSS_MOTORS_OFF = (6, 7)
-#: NAV_DLL_ACT -> mode
-DATA_LINK_LOSS_MODE = {1: "AUTO.LOITER", 2: "AUTO.RTL", 3: "AUTO.LAND"}
-#: GF_ACTION -> mode (4 is Terminate)
-FENCE_MODE = {2: "AUTO.LOITER", 3: "AUTO.RTL", 5: "AUTO.LAND"}
-FENCE_TERMINATE = 4
+#: COM_RC_IN_MODE 4: stick input disabled (no RC-loss failsafe)
+RC_IN_MODE_DISABLED = 4
+#: COM_RCL_EXCEPT bits (failsafe.h ManualControlLossExceptionBits)
+RCL_EXCEPT_HOLD, RCL_EXCEPT_OFFBOARD = 1 << 1, 1 << 2
+#: s without a position estimate before the position loss is acted on
+GPS_LOSS_LAND_S = 1.0
+#: no position: Hold, Return and Land cannot run; the model lands in place (PX4 would Descend)
+POSITION_LOSS = ActionOptions(Action.LAND, "always")
 
 #: AUTOPILOT_VERSION.capabilities as Mavlink::send_autopilot_capabilities sets them (PARAM_ENCODE_BYTEWISE
 #: since v1.13) and flight_sw_version 1.15.0 official (major << 24 | minor << 16 | patch << 8 | type)
@@ -46,6 +57,13 @@ class PX4(Autopilot):
     rtl_mode: ClassVar[str] = "AUTO.RTL"
     refused: ClassVar[int] = TEMP_REJECTED
     mode_after_takeoff: ClassVar[str | None] = "AUTO.LOITER"  # takeoff done -> Hold
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        super().__init__(vehicle)
+        self.failsafe = FailsafeFramework()
+        self.user_intended_mode = self.initial_mode  # the mode last selected by a pilot, GCS or companion
+        self._rc_lost_at_arming = True
+        self._rc_last_seen_t = -1e9
 
     # ---- modes --------------------------------------------------------------------------------
     def mode_from_command(self, base_mode: float, custom: float, sub: float) -> tuple[str | None, int]:
@@ -76,7 +94,13 @@ class PX4(Autopilot):
         return True
 
     def may_arm(self) -> bool:
-        return self.v.behaviour != M.OFFBOARD or self.offboard_stream_ok()
+        v, p = self.v, self.v.params
+        if int_param(p["NAV_DLL_ACT"]) > 0 and (
+                self.last_gcs_heartbeat_t < 0 or v.now() - self.last_gcs_heartbeat_t > p["COM_DL_LOSS_T"]):
+            # rcAndDataLinkCheck.cpp: with a data-link failsafe configured, no GCS means no arming
+            v.event("Arming denied: no connection to the ground control station", 3)
+            return False
+        return v.behaviour != M.OFFBOARD or self.offboard_stream_ok()
 
     # ---- flight -------------------------------------------------------------------------------
     def limits(self) -> Limits:
@@ -118,7 +142,7 @@ class PX4(Autopilot):
         rel = v.params["MIS_TAKEOFF_ALT"]
         if math.isfinite(param7):
             rel = max(param7 - v.cfg.home_alt_m, v.params["MIS_TAKEOFF_ALT"])
-        v.set_mode("AUTO.TAKEOFF")
+        v.command_mode("AUTO.TAKEOFF")
         v.nav.takeoff_alt_m = rel
         v.nav.hold = (af.n, af.e, -rel)
         return ACCEPTED
@@ -154,29 +178,71 @@ class PX4(Autopilot):
             self.v.nav.setpoint = Setpoint(pos, vel, acc, yaw, yaw_rate, False, frame, tm, t, velocity_type)
 
     # ---- failsafes ----------------------------------------------------------------------------
+    def on_mode_commanded(self, mode: str) -> None:
+        self.user_intended_mode = mode
+        self.failsafe.mode_changed_by_user()
+        self.failsafe.user_mode_switch()
+
+    def on_heartbeat(self, msg: Any) -> None:
+        """mavlink_receiver.cpp handle_message_heartbeat: any system's heartbeat of MAV_TYPE_GCS keeps the data
+        link alive; the companion's (MAV_TYPE_ONBOARD_CONTROLLER) does not."""
+        if msg.type == mavlink2.MAV_TYPE_GCS:
+            self.last_gcs_heartbeat_t = self.v.now()
+
     def check_failsafes(self, t: float, airborne: bool) -> None:
         v, p = self.v, self.v.params
-        if v.behaviour == M.OFFBOARD and t - v.last_setpoint_t > p["COM_OF_LOSS_T"]:
-            act = int_param(p["COM_OBL_RC_ACT"])
-            v.failsafe_reason = "offboard lost"
-            if act in OFFBOARD_LOSS_MOTORS_OFF:
-                v.disarm("offboard lost")
-            else:
-                v.set_mode(OFFBOARD_LOSS_MODE.get(act, "POSCTL"), "offboard setpoints lost")
-        dll = int_param(p["NAV_DLL_ACT"])
-        lost = self.last_gcs_heartbeat_t > 0 and t - self.last_gcs_heartbeat_t > p["COM_DL_LOSS_T"]
-        if dll and airborne and lost:
-            target = DATA_LINK_LOSS_MODE.get(dll)
-            if target and v.mode != target and v.behaviour not in (M.LAND, M.RTL):
-                v.failsafe_reason = "data link lost"
-                v.set_mode(target, "data link lost")
+        fw = self.failsafe
+        if not v.af.armed:
+            # failsafe.cpp updateArmingState: RC missing at arming is optional until it is regained
+            self._rc_lost_at_arming = not v.rc_present
+            fw.disarmed()
+            return
+        if v.rc_present:
+            self._rc_lost_at_arming = False
+            self._rc_last_seen_t = t
+        intended = self.behaviour(self.user_intended_mode)
+        rcl_except = int_param(p["COM_RCL_EXCEPT"])
+        offboard_lost = intended == M.OFFBOARD and t - v.last_setpoint_t > p["COM_OF_LOSS_T"]
+        rc_lost = not v.rc_present and t - self._rc_last_seen_t > p["COM_RC_LOSS_T"]
+        rc_ignored = (int_param(p["COM_RC_IN_MODE"]) == RC_IN_MODE_DISABLED or self._rc_lost_at_arming
+                      or (intended == M.OFFBOARD and rcl_except & RCL_EXCEPT_OFFBOARD)
+                      or (self.user_intended_mode in ("AUTO.LOITER", "AUTO.TAKEOFF") and rcl_except & RCL_EXCEPT_HOLD))
+        dl_lost = self.last_gcs_heartbeat_t < 0 or t - self.last_gcs_heartbeat_t > p["COM_DL_LOSS_T"]
+        fence = self.geofence(math.hypot(v.af.n, v.af.e), v.af.height_m)
+        conditions = {
+            "offboard lost": (offboard_lost, from_offboard_loss_act(int_param(p["COM_OBL_RC_ACT"]))),
+            "RC lost": (rc_lost and not rc_ignored, from_nav_dll_or_rcl_act(int_param(p["NAV_RCL_ACT"]))),
+            "data link lost": (dl_lost and intended != M.LAND,
+                               from_nav_dll_or_rcl_act(int_param(p["NAV_DLL_ACT"]))),
+            "geofence": (fence.breached, from_gf_act(int_param(p["GF_ACTION"]))),
+            "GPS lost": (v.position_lost_for_s(t) > GPS_LOSS_LAND_S, POSITION_LOSS),
+        }
+        before = fw.selected
+        action = fw.update(t, conditions, p["COM_FAIL_ACT_T"])
+        flown = fw.delayed if fw.delayed != Action.NONE else action
+        cause = next((c for c, (holds, o) in conditions.items() if holds and o.action == flown), v.failsafe_reason)
+        if action in MOTORS_OFF:
+            v.failsafe_reason = cause
+            v.disarm(cause)
+            return
+        if action > Action.WARN and action != before:
+            v.failsafe_reason = cause
+            if fw.delayed != Action.NONE:
+                v.event(f"Failsafe activated: entering Hold for {p['COM_FAIL_ACT_T']:g} seconds", 4)
+        target = ACTION_MODE.get(action, self.user_intended_mode)
+        if target != v.mode:
+            v.set_mode(target, cause if action > Action.WARN else "")
 
     def geofence(self, horizontal_m: float, height_m: float) -> FenceCheck:
         p = self.v.params
         hmax, vmax = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
         breached = (hmax > 0 and horizontal_m > hmax) or (vmax > 0 and height_m > vmax)
-        action = int_param(p["GF_ACTION"])
-        return FenceCheck(breached, FENCE_MODE.get(action), action == FENCE_TERMINATE)
+        options = from_gf_act(int_param(p["GF_ACTION"]))
+        return FenceCheck(breached, ACTION_MODE.get(options.action), options.action == Action.TERMINATE)
+
+    @property
+    def in_failsafe(self) -> bool:
+        return self.failsafe.in_failsafe
 
     def auto_disarm_delay_s(self, behaviour: str, took_off: bool) -> float:
         p = self.v.params

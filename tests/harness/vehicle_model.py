@@ -122,6 +122,8 @@ def start_vehicle_model(autopilot: str = "px4", instances: int = 1, params: Mapp
             "--local-port-base", str(local), "--gcs-port", "0", "--control-port", str(control_port)]
     if speed is not None:
         args += ["--speed", f"{speed:g}"]
+    if autopilot == "ardupilot":  # flown without a transmitter (docs/vehicle.md); ``params`` may override
+        params = {"FS_THR_ENABLE": 0, **(params or {})}
     for k, v in (params or {}).items():
         args += ["--param", f"{k}={v}"]
     args += list(extra)

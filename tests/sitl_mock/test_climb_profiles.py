@@ -54,29 +54,28 @@ def _airborne(v: Vehicle, height_m: float) -> None:
 def test_px4_lands_at_the_descent_limit_high_up_blending_to_mpc_land_speed() -> None:
     v, clock = _vehicle("px4", MPC_LAND_SPEED=3.0)  # above MPC_Z_VEL_MAX_DN (1.5): capped
     _airborne(v, 30.0)
-    v.set_mode("AUTO.LAND")
+    v.command_mode("AUTO.LAND")
     rates = _rates(v, clock, climbing=False, heights_m=(20.0, 3.0))
     assert rates[20.0] == pytest.approx(1.5, abs=0.05) and rates[3.0] == pytest.approx(1.5, abs=0.05)
 
     v, clock = _vehicle("px4")  # defaults: 1.5 above 10 m, 0.7 below 5 m, linear between
     _airborne(v, 30.0)
-    v.set_mode("AUTO.LAND")
+    v.command_mode("AUTO.LAND")
     rates = _rates(v, clock, climbing=False, heights_m=(20.0, 7.5, 3.0))
     assert rates[20.0] == pytest.approx(1.5, abs=0.05)
     assert 0.8 < rates[7.5] < 1.4  # on its way down the blend (the velocity lags the command a little)
-    v.af.d = -7.5
-    assert v.autopilot.land_descent_m_s(7.5, 1.5) == pytest.approx(1.1)  # halfway between MPC_LAND_ALT2 and MPC_LAND_ALT1
+    assert v.autopilot.land_descent_m_s(7.5, 1.5) == pytest.approx(1.1)  # halfway: MPC_LAND_ALT2..ALT1
     assert rates[3.0] == pytest.approx(0.7, abs=0.05)
 
 
 def test_ardupilot_lands_at_wpnav_speed_dn_above_land_alt_low_then_at_land_speed() -> None:
     v, clock = _vehicle("ardupilot")
     _airborne(v, 30.0)
-    v.set_mode("LAND")
+    v.command_mode("LAND")
     rates = _rates(v, clock, climbing=False, heights_m=(20.0, 3.0))
     assert rates[20.0] == pytest.approx(1.5, abs=0.05) and rates[3.0] == pytest.approx(0.5, abs=0.05)
 
     v, clock = _vehicle("ardupilot", LAND_SPEED_HIGH=100)
     _airborne(v, 30.0)
-    v.set_mode("LAND")
+    v.command_mode("LAND")
     assert _rates(v, clock, climbing=False, heights_m=(20.0,))[20.0] == pytest.approx(1.0, abs=0.05)

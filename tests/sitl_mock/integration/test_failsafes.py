@@ -79,7 +79,9 @@ def test_px4_land_and_preflight_auto_disarm(vehicle_models: Callable[..., Vehicl
 
 def test_ardupilot_gcs_failsafe_and_px4_geofence(vehicle_models: Callable[..., VehicleModel],
                                                 mav_factory: Callable[..., MavClient]) -> None:
-    sp = vehicle_models(autopilot="ardupilot", extra=["--speed", "5", "--param", "FS_GCS_ENABLE=5"])
+    # SYSID_MYGCS: only heartbeats of that system count as the ground station's (our client is 245)
+    sp = vehicle_models(autopilot="ardupilot", extra=["--speed", "5", "--param", "FS_GCS_ENABLE=5",
+                                                      "--param", "SYSID_MYGCS=245"])
     c = mav_factory(sp.ports[0])
     c.wait_heartbeat()
     with ControlClient(sp.control_port) as cc:

@@ -191,6 +191,25 @@ def test_px4_offboard_needs_our_setpoint_stream() -> None:
 
 
 @pytest.mark.timeout(60)
+@pytest.mark.xfail(strict=True, reason="issue 21 item 5: the companion holds ArduPilot in LOITER, which follows "
+                                       "a transmitter's low throttle down")
+def test_ardupilot_hold_stays_put_with_a_transmitter_at_low_throttle() -> None:
+    """ArduPilot's LOITER flies the pilot's sticks (ModeLoiter::run): a transmitter left at low throttle
+    makes it descend. The companion's hold (operator ``hold``, and the SIGTERM path, both ``link.hold``)
+    must keep the height; a pilot who selects LOITER is a takeover (the test above)."""
+    with start_vehicle_model("ardupilot", extra=["--rc", "present", "--rc-throttle", "0.1"]) as sitl, \
+            open_link(sitl) as link, ControlClient(sitl.control_port) as ctl:
+        link.check_failsafe(override=True)
+        link.takeoff(8.0, timeout_s=30.0)
+        link.hold()
+        assert not link.in_control and link.takeover is None
+        z0 = ctl.truth(0)["z"]
+        time.sleep(3.0)
+        tr = ctl.truth(0)
+        assert tr["z"] == pytest.approx(z0, abs=0.5), tr["mode"]
+
+
+@pytest.mark.timeout(60)
 def test_link_blackout_and_reconnection() -> None:
     with (
         start_vehicle_model("px4") as sitl,
