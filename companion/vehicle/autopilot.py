@@ -280,7 +280,9 @@ class ArduPilotAutopilot(Autopilot):
     name = "ArduPilot"
     mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     control_mode = "GUIDED"
-    hold_mode = "LOITER"
+    #: BRAKE stops and holds, ignoring the sticks (mode_brake.cpp); LOITER would fly a transmitter's throttle
+    #: stick, and one left at low throttle descends (mode_loiter.cpp, issue 21 item 5)
+    hold_mode = "BRAKE"
     failsafe_params = ARDUPILOT_PARAMS
     #: RTL returns at least this high (cm): above it, at the current altitude
     rtl_altitude_param = ("RTL_ALT", 0.01)

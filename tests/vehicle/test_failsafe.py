@@ -126,11 +126,6 @@ def test_ardupilot_unknown_actions_are_warned_not_ok() -> None:
 
 
 # ---- issue 21 item 1: RC and data-link failsafes (the refuse/warn table of docs/safety.md) -----------------
-ITEM1 = pytest.mark.xfail(strict=True, reason="issue 21 item 1: the start-up check does not read the RC and "
-                                                 "data-link failsafes")
-
-
-@ITEM1
 @pytest.mark.parametrize("value", [5, 6])
 def test_px4_rc_loss_that_stops_the_motors_is_refused_unless_rc_loss_cannot_fire(value: int) -> None:
     r = check_px4({**PX4_DEFAULTS, "NAV_RCL_ACT": value})
@@ -140,7 +135,6 @@ def test_px4_rc_loss_that_stops_the_motors_is_refused_unless_rc_loss_cannot_fire
     assert not check_px4({**PX4_DEFAULTS, "NAV_RCL_ACT": value, "COM_RCL_EXCEPT": 4}).refused
 
 
-@ITEM1
 def test_px4_data_link_failsafe_needs_a_ground_station_and_motors_off_is_refused() -> None:
     for value in (1, 2, 3):
         r = check_px4({**PX4_DEFAULTS, "NAV_DLL_ACT": value})
@@ -153,13 +147,11 @@ def test_px4_data_link_failsafe_needs_a_ground_station_and_motors_off_is_refused
     assert not check_px4({**PX4_DEFAULTS, "NAV_DLL_ACT": 2, "COM_DLL_EXCEPT": 4}).warnings
 
 
-@ITEM1
 def test_px4_failsafe_delay_is_reported_and_offboard_loss_is_not_delayed() -> None:
     [f] = [f for f in check_px4(PX4_DEFAULTS).findings if f.param == "COM_FAIL_ACT_T"]
     assert f.level == "ok" and "offboard loss is not delayed" in f.text and "COM_OF_LOSS_T" in f.text
 
 
-@ITEM1
 def test_ardupilot_without_gcs_failsafe_and_transmitter_warns_naming_the_battery_failsafe() -> None:
     r = check_ardupilot({**AP_DEFAULTS, "FS_GCS_ENABLE": 0, "BATT_FS_LOW_ACT": 0})
     [gcs] = [f for f in r.warnings if f.param == "FS_GCS_ENABLE"]
@@ -168,13 +160,11 @@ def test_ardupilot_without_gcs_failsafe_and_transmitter_warns_naming_the_battery
     assert [f.param for f in check_ardupilot({**AP_DEFAULTS, "BATT_FS_LOW_ACT": 5}).refused] == ["BATT_FS_LOW_ACT"]
 
 
-@ITEM1
 def test_ardupilot_gcs_failsafe_counts_only_sysid_mygcs() -> None:
     [f] = [f for f in check_ardupilot(AP_DEFAULTS).findings if f.param == "FS_GCS_ENABLE"]
     assert f.level == "ok" and "SYSID_MYGCS = 255" in f.text and "not the companion's" in f.text
 
 
-@ITEM1
 def test_ardupilot_throttle_failsafe_needs_a_transmitter() -> None:
     r = check_ardupilot({**AP_DEFAULTS, "FS_THR_ENABLE": 1})
     [f] = r.warnings

@@ -191,8 +191,6 @@ def test_px4_offboard_needs_our_setpoint_stream() -> None:
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(strict=True, reason="issue 21 item 5: the companion holds ArduPilot in LOITER, which follows "
-                                       "a transmitter's low throttle down")
 def test_ardupilot_hold_stays_put_with_a_transmitter_at_low_throttle() -> None:
     """ArduPilot's LOITER flies the pilot's sticks (ModeLoiter::run): a transmitter left at low throttle
     makes it descend. The companion's hold (operator ``hold``, and the SIGTERM path, both ``link.hold``)
@@ -206,7 +204,7 @@ def test_ardupilot_hold_stays_put_with_a_transmitter_at_low_throttle() -> None:
         z0 = ctl.truth(0)["z"]
         time.sleep(3.0)
         tr = ctl.truth(0)
-        assert tr["z"] == pytest.approx(z0, abs=0.5), tr["mode"]
+        assert tr["z"] == pytest.approx(z0, abs=0.5) and tr["mode"] == "BRAKE"
 
 
 @pytest.mark.timeout(60)
