@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from . import modes as M
+from . import system_status as SS
 from .camera_model import CameraModel
 from .config import SimConfig, VehicleConfig
 from .faults import Faults
@@ -157,6 +158,7 @@ class Vehicle:
         self._gps_lost_since: float | None = None
         self._last_gcs_hb = -1.0
         self._failsafe_reason = ""
+        self._failsafe_mode: str | None = None  # the mode a failsafe chose, until a mode is asked for
         self._mode_since = 0.0  # sim time of the last mode change
         self._guided_stop_t: float | None = None  # sim time GUID_TIMEOUT last stopped the vehicle
         self._fence_breached = False
@@ -268,7 +270,12 @@ class Vehicle:
     def step(self, t: float, dt: float) -> None:
         """Advance physics and logic by dt sim seconds, then send the telemetry that is due."""
         if dt > 0.0:
+            mode = self.mode
             self._logic(t)
+            if self.mode != mode:  # every mode _logic switches to is a failsafe's (HEARTBEAT.system_status)
+                self._failsafe_mode = self.mode
+            elif not self.armed:
+                self._failsafe_mode = None
             self._physics(dt)
             self.gimbal.stuck = self.faults.gimbal_stuck
             self.gimbal.step(dt, self.yaw)
@@ -300,6 +307,7 @@ class Vehicle:
 
     # ---- mode logic, failsafes ------------------------------------------------------------------
     def set_mode(self, mode: str, reason: str = "") -> None:
+        self._failsafe_mode = None  # a mode asked for, even the same one, ends a failsafe's (system_status.py)
         if mode == self.mode:
             return
         self.mode = mode
@@ -1054,10 +1062,19 @@ class Vehicle:
             base |= 64
         else:
             base |= 4 | 8
-        status = 4 if self.armed else 3  # ACTIVE / STANDBY
         autopilot = 12 if self.px4 else 3
         return mavlink2.MAVLink_heartbeat_message(2, autopilot, base, M.custom_mode(self.cfg.autopilot,
-                                                                                     self.mode), status, 3)
+                                                                                     self.mode),
+                                                  self.system_status(), 3)
+
+    def system_status(self) -> int:
+        """HEARTBEAT.system_status (MAV_STATE) as the stack derives it (``sitl_mock/system_status.py``)."""
+        if self.px4:
+            return SS.px4(self.armed, self._failsafe_mode == self.mode)
+        p, t = self.params, self.now()
+        gcs = _i(p["FS_GCS_ENABLE"]) != 0 and self._last_gcs_hb > 0 and t - self._last_gcs_hb > p["FS_GCS_TIMEOUT"]
+        ekf = self.armed and self._gps_lost_since is not None and t - self._gps_lost_since > 1.0
+        return SS.ardupilot(self.landed, gcs or ekf)
 
     def _m_sys_status(self) -> Any:
         sensors = 1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152 | 33554432
@@ -1271,7 +1288,7 @@ class Vehicle:
             "setpoint_age_s": self.now() - self._last_sp_time if self._last_sp_time > 0 else None,
             "last_setpoint_t": self._last_sp_time if self._last_sp_time > 0 else None,
             "mode_since": self._mode_since, "guided_timeout_stop_t": self._guided_stop_t,
-            "failsafe": self._failsafe_reason,
+            "failsafe": self._failsafe_reason, "system_status": self.system_status(),
             "faults": self.faults.as_dict(self.now()),
             "links": [lk.stats() for lk in self.links],
             "params": dict(self.params.values),
