@@ -1,14 +1,19 @@
 """Issue 8's faults on one running swarm (3 PX4 drones, COM_OBL_RC_ACT = 5), one after the other, each
 witnessed by the vehicle model's truth and the companions' flight records: a stuck gimbal (from take-off,
-drone 2), a 5 s autopilot-link blackout (drone 3), a companion killed with SIGKILL and restarted (drone 1),
-GPS loss (drone 2). The tests share the swarm and run in file order."""
+drone 2), a 5 s autopilot-link blackout that leaves drone 3 in PX4's failsafe Hold until the operator's
+start (issue 21 item 6), a companion killed with SIGKILL and restarted (drone 1), GPS loss (drone 2). The
+tests share the swarm and run in file order."""
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -67,27 +72,58 @@ def test_stuck_gimbal_is_noticed_reported_and_the_drone_covers_with_the_rest(swa
     assert not events(run, 1, "gimbal_stuck") and not events(run, 3, "gimbal_stuck")
 
 
-def test_link_blackout_holds_reports_and_resumes_without_disturbing_the_others(swarm: FaultSwarm) -> None:
+def _status_json(swarm: FaultSwarm) -> dict[int, dict[str, Any]]:
+    """``ptzcov status --json`` against the swarm's mesh, as an operator runs it: drone id -> its row."""
+    argv = [sys.executable, "-m", "companion.cli", "status", "--json", "--mesh", swarm.swarm.o.mesh_listen,
+            "--swarm", "sim"]
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=40.0)
+    return {int(d["id"]): d for d in json.loads(res.stdout)["drones"]} if res.returncode == 0 else {}
+
+
+@pytest.mark.xfail(strict=True, reason="issue 21 item 6: after a blackout the companion takes PX4's failsafe "
+                                       "Hold back by itself instead of reporting autopilot_failsafe")
+def test_link_blackout_px4_failsafe_hold_stays_until_start_and_the_others_keep_away(swarm: FaultSwarm) -> None:
+    """A 5 s blackout: PX4 goes to its offboard-loss Hold (HEARTBEAT CRITICAL) and stays there. The companion
+    reports ``autopilot_failsafe`` with the mode, never commands it again on its own, keeps publishing its
+    fresh position (its neighbours avoid it), and covers again after the operator's ``start``."""
     run = swarm.run_dir
     others_paused = {i: len(_paused(run, i)) for i in (1, 2)}
     t0 = swarm.sim_time()
     swarm.cc.set_fault(2, blackout_s=5.0)
     wait_until(lambda: swarm.truth(3)["mode"] == "AUTO.LOITER", 15.0, 0.2, message="PX4's offboard-loss Hold on drone 3")
-    wait_until(lambda: swarm.sim_time() > t0 + 5.0 and swarm.truth(3)["behaviour"] == "offboard", 30.0, 0.2, message="drone 3 back in OFFBOARD after the blackout")
-    wait_until(lambda: swarm.mode(3) == "coverage", 15.0, 0.2, message="drone 3 covering again")
-    wait_until(lambda: [e for e in events(run, 3) if e["event"] == "control"] and events(run, 3, "resumed")[1:], 10.0, 0.2, message="drone 3's record: control back, resumed")  # the record is flushed once a second
+    assert swarm.truth(3)["system_status"] == 5  # MAV_STATE_CRITICAL: its own failsafe
+    wait_until(lambda: swarm.sim_time() > t0 + 5.0 and swarm.mode(3) == "autopilot_failsafe", 20.0, 0.2,
+               message=lambda: f"drone 3 reporting autopilot_failsafe (mode {swarm.mode(3)})")
+    wait_until(lambda: [e for e in events(run, 3, "state") if e["detail"].startswith("autopilot_failsafe")], 10.0,
+               0.2, message="drone 3's record: autopilot_failsafe")  # the record is flushed once a second
+    t_back = swarm.sim_time()
+    time.sleep(4.0)  # 8 simulated seconds: it must not take the drone back, nor stream, on its own
+    tr = swarm.truth(3)
+    assert tr["mode"] == "AUTO.LOITER" and tr["system_status"] == 5, tr["mode"]
+    assert tr["setpoint_age_s"] > 6.0, tr["setpoint_age_s"]  # no setpoint since the outage
+    assert swarm.mode(3) == "autopilot_failsafe"
+    failsafe = [e for e in events(run, 3, "state") if e["detail"].startswith("autopilot_failsafe")]
+    assert "AUTO_LOITER" in failsafe[-1]["detail"], failsafe[-1]
+    assert not [e for e in events(run, 3) if e["event"] == "control"]  # no taking control back
+    assert not [t for t in ticks(run, 3) if t["t"] > failsafe[-1]["t"] + 0.3]  # no control tick since
     reasons = _paused(run, 3)
-    assert any(r in ("telemetry stale", "autopilot link lost") for r in reasons), reasons  # it reported it
-    assert any(r.startswith("autopilot failsafe") for r in reasons), reasons
+    assert any(r in ("telemetry stale", "autopilot link lost") for r in reasons), reasons  # it reported the outage
+    # it keeps publishing its fresh position, so its neighbours keep avoiding it
+    row = wait_until(lambda: _status_json(swarm).get(3), 20.0, 0.5, message="drone 3 in ptzcov status")
+    assert row is not None
+    assert row["mode"] == "autopilot_failsafe" and row["state_age_s"] is not None and row["state_age_s"] < 1.5, row
+    assert math.hypot(row["x"] - tr["x"], row["y"] - tr["y"]) < 3.0, (row, tr)
     rows = swarm.tracer.since(t0)
-    # while its link was out the vehicle held (the autopilot's Hold), it did not fly the last command on
-    held = [row[2] for row in rows if row[2]["mode"] == "AUTO.LOITER"]
-    assert held and held[-1]["failsafe"] == "offboard lost"
-    assert math.hypot(held[-1]["vx"], held[-1]["vy"]) < 0.5
-    # nothing else disturbed: the others stayed in OFFBOARD, never paused, and kept their distance
-    assert all(row[k]["behaviour"] == "offboard" for row in rows for k in (0, 1))
+    held = [r[2] for r in rows if r[2]["mode"] == "AUTO.LOITER" and r[2]["t"] > t_back]
+    assert held and max(math.hypot(h["vx"], h["vy"]) for h in held) < 0.5  # it holds where it is
+    assert all(r[k]["behaviour"] == "offboard" for r in rows for k in (0, 1))  # the others fly on, undisturbed
     assert {i: len(_paused(run, i)) for i in (1, 2)} == others_paused
-    assert min(horizontal(row[a], row[b]) for row in rows for a, b in ((0, 1), (0, 2), (1, 2))) > R_AVOID
+    assert min(horizontal(r[a], r[b]) for r in rows for a, b in ((0, 1), (0, 2), (1, 2))) > R_AVOID
+    # the operator's start hands it back to the swarm
+    res = swarm.swarm.op.command("start", 3, timeout_s=10.0)
+    assert res.acks[3].accepted, res
+    wait_until(lambda: swarm.truth(3)["behaviour"] == "offboard", 15.0, 0.2, message="drone 3 back in OFFBOARD")
+    wait_until(lambda: swarm.mode(3) == "coverage", 15.0, 0.2, message="drone 3 covering again")
 
 
 def test_sigkilled_companion_its_vehicle_holds_the_others_respread_and_it_rejoins(swarm: FaultSwarm) -> None:

@@ -78,6 +78,34 @@ def test_pilot_takeover_takes_the_drone_out_until_the_operator_starts_it(sim_pro
     wait_until(lambda: sim.status().get(1, {}).get("mode") == "coverage", 20.0, 0.2, message="drone 1 covering again")
 
 
+@pytest.mark.xfail(strict=True, reason="issue 21 item 6: a pilot's Hold right after a link outage is read as "
+                                       "the autopilot's failsafe and overridden (the companion takes it back)")
+def test_a_pilots_hold_during_a_link_outage_is_a_takeover_never_overridden(sim_process: SimProcess) -> None:
+    """The link to drone 2 drops for 3 s and its pilot selects Hold meanwhile (before PX4's COM_OF_LOSS_T):
+    when the link is back the companion sees Hold with HEARTBEAT ACTIVE, a takeover. It stops commanding and
+    leaves the drone in Hold until the operator's start, however soon after the outage the Hold came."""
+    sim = sim_process
+    sim.cc.set_fault(1, blackout_s=3.0)
+    res = sim.cc.pilot_mode(1, "AUTO.LOITER")
+    assert res["result"] == 0, res
+    t_hold = sim.sim_time()
+    assert sim.cc.truth(1)["system_status"] == 4  # MAV_STATE_ACTIVE: a pilot's mode, not a failsafe
+    wait_until(lambda: sim.status().get(2, {}).get("mode") == "taken_over", 20.0, 0.2,
+               message=lambda: f"drone 2 taken over (status {sim.status().get(2, {}).get('mode')})")
+    time.sleep(3.0)  # 6 simulated seconds: never taken back
+    tr = sim.cc.truth(1)
+    assert tr["mode"] == "AUTO.LOITER" and tr["setpoint_age_s"] > 5.0, (tr["mode"], tr["setpoint_age_s"])
+    assert all(row[1]["mode"] == "AUTO.LOITER" for row in sim.rows_since(t_hold + 0.5))
+    taken = [e for e in events(sim.run_dir, 2, "state") if e["detail"].startswith("taken_over")]
+    assert taken and "AUTO_LOITER" in taken[-1]["detail"], taken
+    assert not [e for e in events(sim.run_dir, 2) if e["event"] == "control"]
+    assert sim.status()[2]["mode"] == "taken_over"
+    res = sim.ptzcov("start", "--drone", "2")
+    assert res.returncode == 0 and "accepted" in res.stdout, res.stdout + res.stderr
+    wait_until(lambda: sim.cc.truth(1)["behaviour"] == "offboard", 15.0, 0.2, message="drone 2 back in OFFBOARD")
+    wait_until(lambda: sim.status().get(2, {}).get("mode") == "coverage", 20.0, 0.2, message="drone 2 covering again")
+
+
 def test_land_and_rtl_are_acknowledged_and_staggered_in_altitude(sim_process: SimProcess) -> None:
     sim = sim_process
     t_cmd = sim.sim_time()

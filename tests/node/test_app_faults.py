@@ -1,5 +1,5 @@
 """The companion app's tick under faults: NaN or absurd telemetry and stale inputs lead to hold, never to
-commands; the outage/takeover distinction; a governed rate; a stagger's handover (``companion.node.app``)."""
+commands; a mode change named by its system_status, never taken back; a governed rate; a stagger's handover (``companion.node.app``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from companion.node.states import FlightState
+from companion.node.states import FlightState, status_mode
 from companion.record.format import read_records
 from tests.node.fakes import FakeLink, make_app, paused_details
 
@@ -75,34 +75,42 @@ def test_stale_inputs_hold_then_resume(tmp_path: Path, spoil: Any, reason: str) 
     assert paused_details(tmp_path, app) == [reason]
 
 
-@pytest.mark.parametrize(("outage_ago_s", "mode", "taken_over"), [
-    (None, "AUTO_LOITER", True),     # no outage: a Hold switch is someone's decision
-    (1.0, "POSCTL", True),           # after an outage, but not the autopilot's hold: a pilot
-    (1.0, "AUTO_LOITER", False),     # the autopilot's own offboard-loss Hold after our link dropped
-    (10.0, "AUTO_LOITER", True),     # long after the outage: not its failsafe
+@pytest.mark.xfail(strict=True, reason="issue 21 item 6: a mode change is told apart by a window after an "
+                                       "outage, not by HEARTBEAT.system_status")
+@pytest.mark.parametrize(("system_status", "state"), [
+    (5, "autopilot_failsafe"),   # MAV_STATE_CRITICAL: the autopilot's own failsafe
+    (6, "autopilot_failsafe"),   # EMERGENCY
+    (8, "autopilot_failsafe"),   # FLIGHT_TERMINATION
+    (4, "taken_over"),           # ACTIVE: a pilot or a ground station
+    (7, "taken_over"),           # POWEROFF: a commanded shutdown, not a failsafe (MAVLink's MAV_STATE)
+    (3, "taken_over"),           # STANDBY
 ])
-def test_a_hold_right_after_an_outage_is_the_autopilots_failsafe_else_a_takeover(
-        tmp_path: Path, outage_ago_s: float | None, mode: str, taken_over: bool) -> None:
-    app = make_app(tmp_path, FakeLink())
-    app._last_outage_t = None if outage_ago_s is None else app.clock.now() - outage_ago_s
-    app._on_takeover(mode)
-    assert (app.state is FlightState.TAKEN_OVER) == taken_over
-    assert (app._failsafe_mode == mode) == (not taken_over)
+@pytest.mark.parametrize("outage_ago_s", [None, 0.5])
+def test_any_mode_change_ends_control_named_by_the_system_status_it_came_with(
+        tmp_path: Path, system_status: int, state: str, outage_ago_s: float | None) -> None:
+    from companion.vehicle.state import ControlLost
 
-
-def test_a_failsafe_hold_is_taken_back_only_once_the_link_is_fresh(tmp_path: Path) -> None:
     link = FakeLink()
     app = make_app(tmp_path, link)
-    app._last_outage_t = app.clock.now()
-    link.in_control = False  # the link saw the mode change
-    app._on_takeover("AUTO_LOITER")
-    link.connected = False
-    app._tick(100.1, 0.1)
-    assert app._actions.empty() and not link.commands
-    link.connected = True
-    app._tick(100.2, 0.1)
-    assert app._actions.get_nowait() == ("retake", "AUTO_LOITER")
-    assert not link.commands  # nothing commanded until control is back
+    if outage_ago_s is not None:  # an outage just before: it changes nothing
+        link.connected = False
+        app._tick(100.0 - outage_ago_s, 0.1)
+        link.connected = True
+    link.in_control = False  # the link saw the mode change and stopped commanding
+    app._on_takeover(ControlLost("AUTO_LOITER", system_status))
+    assert app.state is FlightState(state)
+    assert status_mode(app.state, app.paused_reason is not None) == state
+    # the link is fresh again: the companion never takes control back on its own, and still publishes its
+    # position for its neighbours
+    sent, published = len(link.commands), app.node.published
+    for k in range(5):
+        app._tick(100.1 + 0.1 * k, 0.1)
+    assert app._actions.empty() and len(link.commands) == sent
+    assert app.node.published == published + 5
+    assert app.record is not None
+    app.record.close()
+    details = [r["detail"] for r in read_records(tmp_path / "rec.jsonl") if r.get("event") == "state"]
+    assert details[-1].startswith(state) and "AUTO_LOITER" in details[-1], details
 
 
 def test_a_stagger_waiting_for_its_handover_holds_instead_of_crashing(tmp_path: Path) -> None:

@@ -153,6 +153,15 @@ def test_command_rules() -> None:
     assert status_mode(FlightState.READY, False) == "idle"
 
 
+@pytest.mark.xfail(strict=True, reason="issue 21 item 6: no state for control ended by the autopilot's failsafe")
+def test_control_ended_by_the_autopilots_failsafe_is_its_own_state_left_only_by_start() -> None:
+    failsafe = FlightState("autopilot_failsafe")
+    assert status_mode(failsafe, False) == status_mode(failsafe, True) == "autopilot_failsafe"
+    assert accept(failsafe, "start", False) == (True, "starting")  # the operator's explicit start
+    assert accept(failsafe, "start", True)[0] is False
+    assert accept(failsafe, "land", False)[0] is True and accept(failsafe, "hold", False)[0] is True
+
+
 def test_stagger_altitudes_differ_per_rank() -> None:
     alts = [stagger_altitude_m(20.0, 5.0, r) for r in range(4)]
     assert alts == [20.0, 25.0, 30.0, 35.0]

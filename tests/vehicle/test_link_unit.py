@@ -38,3 +38,27 @@ def test_not_open_link_refuses_to_send() -> None:
 def test_bad_connection_string_refused() -> None:
     with pytest.raises(ValueError):
         VehicleLink(LinkConfig("14540", GeodeticOrigin(0.0, 0.0)))
+
+
+@pytest.mark.xfail(strict=True, reason="issue 21 item 6: a takeover does not carry the HEARTBEAT.system_status "
+                                       "that came with the mode change")
+@pytest.mark.parametrize(("system_status", "failsafe"), [(5, True), (6, True), (8, True), (4, False), (7, False)])
+def test_a_mode_change_we_did_not_command_carries_the_system_status_of_its_heartbeat(
+        system_status: int, failsafe: bool) -> None:
+    from companion.vehicle.autopilot import autopilot_for
+    from companion.vehicle.state import ControlLost
+    from tests.vehicle.fakes import FakeMsg
+
+    link = make()
+    link.autopilot = autopilot_for(12)  # PX4
+    link._tracker.mode_namer = link.autopilot.mode_name
+    link._in_control = True
+    lost: list[ControlLost] = []
+    link.on_control_lost.append(lost.append)
+    # PX4 AUTO_LOITER, armed, with the system_status the autopilot put in this very heartbeat
+    link._tracker.update(FakeMsg("HEARTBEAT", base_mode=128 | 1, custom_mode=0x03040000,
+                                 system_status=system_status))
+    link._watch_mode()
+    assert not link.in_control
+    assert lost == [ControlLost("AUTO_LOITER", system_status)] and link.takeover == lost[0]
+    assert lost[0].by_failsafe is failsafe
