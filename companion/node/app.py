@@ -36,10 +36,11 @@ from companion.node.config import CompanionConfig
 from companion.node.cpu_load import CpuLoadMeter
 from companion.node.governor import RateChange, RateGovernor
 from companion.node.loop import FixedRateLoop
-from companion.node.states import IN_CONTROL, FlightState, accept, stagger_altitude_m, status_mode
+from companion.node.states import CONTROLLING, IN_CONTROL, FlightState, accept, stagger_altitude_m, status_mode
 from companion.node.tick import ControlCore, MapRefused, ReadBack, mesh_to_controller_neighbour, parse_operator_map
 from companion.record.format import RecordWriter
 from companion.vehicle.errors import FailsafeConfigError
+from companion.vehicle.state import ControlLost
 
 log = logging.getLogger("companion")
 T = TypeVar("T")
@@ -49,11 +50,6 @@ SETPOINT_LOSS_PARAMS = ("COM_OF_LOSS_T", "GUID_TIMEOUT")
 #: the process's exit status when the start-up check refused the vehicle's failsafe configuration (the
 #: systemd unit does not restart on it: restarting does not change the parameters)
 EXIT_REFUSED = 3
-#: read-back problems that mean the autopilot's data is not reaching us (an outage of the link)
-OUTAGE = ("autopilot link lost", "telemetry stale", "no position")
-#: a switch to the autopilot's hold mode this soon (simulated s) after an outage is its own offboard-loss
-#: failsafe (our setpoints could not arrive), not a pilot: control is taken back once the link is fresh
-FAILSAFE_GRACE_S = 3.0
 
 
 class CompanionApp:
@@ -89,10 +85,8 @@ class CompanionApp:
         self._cost_share = 0.0
         self._grad_norm = 0.0
         self._aloop: asyncio.AbstractEventLoop | None = None
-        self._last_outage_t: float | None = None  # clock time of the last tick that saw an outage
         self._position_age_s = 0.0  # (vehicle) s: how old the position of the last read-back was
         self._position_rx_s: float | None = None  # time.monotonic() its datagram arrived (None: unstamped)
-        self._failsafe_mode: str | None = None  # the autopilot held us after an outage: take control back
         self._lossy: list[Any] = []
         self._telemetry = asyncio.Event()  # new position telemetry: the control loop ticks on it
 
@@ -343,8 +337,6 @@ class CompanionApp:
                                                   self.loop_runner.period_s)
         node.drain_states()  # and the neighbours' newest states, held in Zenoh since the last tick
         rb, problem = self._readback()
-        if problem in OUTAGE or (problem or "").startswith("implausible"):
-            self._last_outage_t = now
         if rb is None:
             self._hold_in_place(problem or "no read-back")
             return
@@ -364,9 +356,6 @@ class CompanionApp:
             return
         if self.state is not FlightState.COVERING:
             return
-        if problem is None and self._failsafe_mode is not None and link.health().connected:
-            self._actions.put_nowait(("retake", self._failsafe_mode))  # the link is back: take control again
-            self._failsafe_mode = None
         if problem is None and not link.in_control:
             problem = self.paused_reason or "not in control"
         if problem is None and self._mesh_silent:
@@ -514,17 +503,15 @@ class CompanionApp:
         if ok and not (cmd.action == "start" and why.startswith("already")):
             self._actions.put_nowait((cmd.action, None))
 
-    def _on_takeover(self, mode: str) -> None:
-        recent_outage = self._last_outage_t is not None and self.clock.now() - self._last_outage_t <= FAILSAFE_GRACE_S
-        hold_mode = getattr(self.link.autopilot, "hold_mode", None)
-        if self.state is FlightState.COVERING and recent_outage and mode == hold_mode:
-            self._failsafe_mode = mode
-            self._event("paused", f"autopilot failsafe: {mode} after the link outage (control back once fresh)")
-            self.paused_reason = "autopilot failsafe"
+    def _on_takeover(self, lost: ControlLost) -> None:
+        """A mode change we did not command (``ControlLost``; the link has already stopped commanding): always
+        the end of our control, whoever made it, however soon after an outage. Named by the system_status
+        of the heartbeat that carried it; only an operator command leaves either state."""
+        if self.state not in CONTROLLING:
             return
-        if self.state in (FlightState.COVERING, FlightState.STAGGERING, FlightState.TAKING_OFF):
-            self._stagger = None
-            self._set_state(FlightState.TAKEN_OVER, f"vehicle switched to {mode}")
+        self._stagger = None
+        new = FlightState.AUTOPILOT_FAILSAFE if lost.by_failsafe else FlightState.TAKEN_OVER
+        self._set_state(new, f"vehicle switched to {lost.mode} (system_status {lost.status_name})")
 
     # ------------------------------------------------------------------ workers
     async def _action_worker(self, stop: asyncio.Event) -> None:
@@ -577,21 +564,8 @@ class CompanionApp:
                 self.core.reset_targets(rb)
             self.paused_reason = "starting"
             self._set_state(FlightState.COVERING)
-        elif action == "retake":  # after the autopilot's own hold on an outage (FAILSAFE_GRACE_S)
-            if self.state is not FlightState.COVERING:
-                return
-            if link.state().mode != arg:  # someone changed the mode meanwhile: that is a takeover
-                self._set_state(FlightState.TAKEN_OVER, f"vehicle switched to {link.state().mode}")
-                return
-            await asyncio.to_thread(link.take_control, True)
-            rb, _ = self._readback()
-            if rb is not None and self.core is not None:
-                self.core.reset_targets(rb)
-            self._event("control", f"back in control after the autopilot's {arg}")
-            self.paused_reason = "taking control back"
         elif action == "hold":
             self._stagger = None
-            self._failsafe_mode = None
             if link.in_control:
                 await asyncio.to_thread(link.hold)
             self._set_state(FlightState.HOLDING)
@@ -608,7 +582,6 @@ class CompanionApp:
             if not lo <= target <= hi:
                 log.warning("stagger altitude %.1f m outside the altitude band: clamped", target)
             target = min(max(target, lo), hi)
-            self._failsafe_mode = None
             if not link.state().in_air:
                 self._set_state(FlightState.READY, "on the ground")
                 return

@@ -2,10 +2,18 @@
 
     connecting -> ready --start--> taking_off -> covering --hold--> holding --start--> covering
                                     covering --land/rtl--> staggering -> landing | returning -> ready
-    any flying state --pilot/GCS mode change--> taken_over --start (explicit)--> covering
+    taking_off | covering | staggering --a mode change we did not command--> taken_over | autopilot_failsafe
+    taken_over | autopilot_failsafe --start (explicit)--> covering
+
+A mode change we did not command always ends control: ``autopilot_failsafe`` when the HEARTBEAT that
+carried it said the autopilot is in its own failsafe (system_status CRITICAL, EMERGENCY or
+FLIGHT_TERMINATION; ``companion.vehicle.state.ControlLost``), ``taken_over`` otherwise (a pilot or a ground
+station). The two leave control the same way, and only an operator command (``start``, or hold, land, rtl)
+leaves them; nothing is taken back on its own.
 
 ``covering`` pauses itself (zero velocity, still streaming) while its inputs are lost (stale telemetry,
-mesh silent, no operator map) and resumes when they return; that is a flag, not a state.
+mesh silent, no operator map) and resumes when they return; that is a flag, not a state. A link outage on
+ArduPilot, whose GUIDED timeout stops the vehicle without a mode change, is such a pause.
 """
 
 from __future__ import annotations
@@ -25,11 +33,14 @@ class FlightState(StrEnum):
     LANDING = "landing"
     RETURNING = "returning"
     TAKEN_OVER = "taken_over"
+    AUTOPILOT_FAILSAFE = "autopilot_failsafe"
     STOPPED = "stopped"
 
 
 #: states in which the companion streams setpoints (it is in control)
 IN_CONTROL = frozenset({FlightState.COVERING, FlightState.STAGGERING})
+#: states a mode change we did not command ends (the link streams, or is about to)
+CONTROLLING = frozenset({FlightState.TAKING_OFF, FlightState.COVERING, FlightState.STAGGERING})
 ACTIONS = ("start", "hold", "land", "rtl")
 
 

@@ -46,7 +46,7 @@ from companion.vehicle.frames import GeodeticOrigin
 from companion.vehicle.link import LinkConfig, VehicleLink
 from companion.vehicle.params import ParamEncoding
 from companion.vehicle.setpoints import SetpointStreamer, VelocityCommand
-from companion.vehicle.state import LinkHealth, VehicleState
+from companion.vehicle.state import ControlLost, LinkHealth, VehicleState
 
 __all__ = [
     "ArduPilotAutopilot",
@@ -55,6 +55,7 @@ __all__ = [
     "CommandError",
     "ConnectionSpec",
     "ControlError",
+    "ControlLost",
     "FailsafeConfigError",
     "FailsafeReport",
     "Finding",

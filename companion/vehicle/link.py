@@ -28,10 +28,12 @@ use ``subscribe_queue`` to get chosen messages into the loop.
 Wire: MAVLink 2 through one pymavlink codec per link (``pymavlink.dialects.v20.ardupilotmega``), over our own
 UDP socket or pymavlink's TCP/serial ``mavfile`` (``transport.py``); no process-wide pymavlink setting.
 
-Control: ``in_control`` is True from a successful ``take_control`` until we hold/land/RTL, or until the pilot
-or a ground station switches the vehicle out of OFFBOARD/GUIDED. The latter is a takeover: the stream stops
-at once, ``takeover`` holds the new mode and ``on_control_lost`` callbacks fire; the link never switches back,
-and ``take_control`` then refuses unless called with ``after_takeover=True`` (an explicit operator start).
+Control: ``in_control`` is True from a successful ``take_control`` until we hold/land/RTL, or until anyone
+else — a pilot, a ground station, the autopilot's own failsafe — switches the vehicle out of OFFBOARD/GUIDED.
+The latter ends our control: the stream stops at once, ``takeover`` holds a ``ControlLost`` (the new mode and
+the HEARTBEAT.system_status that came with it: ``by_failsafe`` tells the autopilot's failsafe from a person)
+and ``on_control_lost`` callbacks get it; the link never switches back, and ``take_control`` then refuses
+unless called with ``after_takeover=True`` (an explicit operator start).
 
 Link loss: ``health().connected`` is False when no autopilot HEARTBEAT arrived for ``heartbeat_timeout_s``;
 the link keeps streaming (the autopilot's own loss timeouts apply) and resumes by itself when heartbeats
@@ -70,7 +72,7 @@ from companion.vehicle.params import (
 from companion.vehicle.receiver import Receiver
 from companion.vehicle.setpoints import SetpointStreamer
 from companion.vehicle.signing import TimestampStore, load_signing_key
-from companion.vehicle.state import LinkHealth, LossMeter, RateMeter, StateTracker, VehicleState
+from companion.vehicle.state import ControlLost, LinkHealth, LossMeter, RateMeter, StateTracker, VehicleState
 from companion.vehicle.transport import Transport, open_transport
 
 log = logging.getLogger(__name__)
@@ -145,8 +147,8 @@ class VehicleLink:
         self.streamer = SetpointStreamer(self._send_position_target, config.setpoint_rate_hz,
                                          time_scale=config.time_scale)
         self.home_amsl_m: float | None = None
-        self.takeover: str | None = None  # mode the vehicle was switched to by someone else
-        self.on_control_lost: list[Callable[[str], None]] = []
+        self.takeover: ControlLost | None = None  # the mode change someone else made, and its system_status
+        self.on_control_lost: list[Callable[[ControlLost], None]] = []
         self._transport: Transport | None = None
         self._mav: Any = None  # pymavlink's MAVLink codec: encodes our sends, decodes on the receiver
         self._mavlink: Any = None  # the generated dialect module (message ids by name)
@@ -540,7 +542,7 @@ class VehicleLink:
         """Enter OFFBOARD (PX4) / GUIDED (ArduPilot) with the setpoint stream running at zero velocity."""
         if self.takeover is not None and not after_takeover:
             raise ControlError(
-                f"the vehicle was taken over (switched to {self.takeover}); not taking control "
+                f"the vehicle was taken over (switched to {self.takeover.mode}); not taking control "
                 "back without an explicit operator start"
             )
         self.takeover = None
@@ -812,11 +814,13 @@ class VehicleLink:
         self.streamer.stop(wait=False)  # the receiver must not wait for the streamer's thread
         if time.monotonic() < self._expect_mode_change_until:
             return
-        self.takeover = st.mode
-        log.warning("vehicle switched to %s by someone else: stopped commanding; not switching back", st.mode)
+        # the system_status of the heartbeat that carried the new mode: the autopilot's failsafe or a person
+        lost = self.takeover = ControlLost(st.mode, st.system_status)
+        log.warning("vehicle switched to %s (system_status %s) by %s: stopped commanding; not switching back",
+                    st.mode, lost.status_name, "its own failsafe" if lost.by_failsafe else "someone else")
         for cb in list(self.on_control_lost):
             try:
-                cb(st.mode)
+                cb(lost)
             except Exception:
                 log.exception("on_control_lost callback failed")
 

@@ -1,10 +1,11 @@
 """Typed vehicle state and link health, and the tracker that builds them from MAVLink messages.
 
 ``VehicleState`` is a frozen snapshot in the swarm frame (docs/architecture.md, "Frames and units"): position
-ENU metres, velocity ENU
-m/s, heading clockwise from north (rad, equal to the paper's yaw ψ^r), armed, mode name, landed state,
-battery, GPS. ``LinkHealth`` says how alive the link is. ``StateTracker.update(msg)`` is called by the link's
-reader for every message from the target autopilot; it is not thread-safe on its own (the link locks it).
+ENU metres, velocity ENU m/s, heading clockwise from north (rad, equal to the paper's yaw ψ^r), armed, mode
+name, HEARTBEAT.system_status, landed state, battery, GPS. ``LinkHealth`` says how alive the link is;
+``ControlLost`` is a mode change we did not command, with the system_status of the heartbeat that carried it.
+``StateTracker.update(msg)`` is called by the link's reader for every message from the target autopilot; it
+is not thread-safe on its own (the link locks it).
 """
 
 from __future__ import annotations
@@ -77,6 +78,35 @@ class VehicleState:
     def in_air(self) -> bool:
         """Landed state says airborne (IN_AIR, TAKEOFF or LANDING)."""
         return self.landed_state in ("IN_AIR", "TAKEOFF", "LANDING")
+
+
+#: HEARTBEAT.system_status values (MAV_STATE) that say the autopilot is in its own failsafe. MAVLink's
+#: MAV_STATE names a failsafe for exactly these: CRITICAL ("a non-normal flight mode (failsafe), can still
+#: navigate"), EMERGENCY ("failsafe ... lost control ... going down") and FLIGHT_TERMINATION ("terminating
+#: itself, failsafe or commanded"). POWEROFF (7), between them in number, is a commanded power-down, not a
+#: failsafe. PX4 sends CRITICAL while armed in a failsafe (``HEARTBEAT.hpp``), ArduPilot while any failsafe
+#: flag is set (``GCS_MAVLINK_Copter::vehicle_system_status``); docs/sitl.md cites both.
+FAILSAFE_SYSTEM_STATUS: frozenset[int] = frozenset({5, 6, 8})
+MAV_STATE_NAMES: dict[int, str] = {0: "UNINIT", 1: "BOOT", 2: "CALIBRATING", 3: "STANDBY", 4: "ACTIVE",
+                                   5: "CRITICAL", 6: "EMERGENCY", 7: "POWEROFF", 8: "FLIGHT_TERMINATION"}
+
+
+@dataclass(frozen=True)
+class ControlLost:
+    """A mode change we did not command, as the HEARTBEAT that carried it said: the new ``mode`` and that
+    heartbeat's ``system_status`` (MAV_STATE)."""
+
+    mode: str
+    system_status: int
+
+    @property
+    def by_failsafe(self) -> bool:
+        """The autopilot's own failsafe switched the mode (not a pilot or a ground station)."""
+        return self.system_status in FAILSAFE_SYSTEM_STATUS
+
+    @property
+    def status_name(self) -> str:
+        return MAV_STATE_NAMES.get(self.system_status, str(self.system_status))
 
 
 @dataclass(frozen=True)

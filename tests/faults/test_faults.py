@@ -80,8 +80,6 @@ def _status_json(swarm: FaultSwarm) -> dict[int, dict[str, Any]]:
     return {int(d["id"]): d for d in json.loads(res.stdout)["drones"]} if res.returncode == 0 else {}
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 6: after a blackout the companion takes PX4's failsafe "
-                                       "Hold back by itself instead of reporting autopilot_failsafe")
 def test_link_blackout_px4_failsafe_hold_stays_until_start_and_the_others_keep_away(swarm: FaultSwarm) -> None:
     """A 5 s blackout: PX4 goes to its offboard-loss Hold (HEARTBEAT CRITICAL) and stays there. The companion
     reports ``autopilot_failsafe`` with the mode, never commands it again on its own, keeps publishing its

@@ -78,8 +78,6 @@ def test_pilot_takeover_takes_the_drone_out_until_the_operator_starts_it(sim_pro
     wait_until(lambda: sim.status().get(1, {}).get("mode") == "coverage", 20.0, 0.2, message="drone 1 covering again")
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 6: a pilot's Hold right after a link outage is read as "
-                                       "the autopilot's failsafe and overridden (the companion takes it back)")
 def test_a_pilots_hold_during_a_link_outage_is_a_takeover_never_overridden(sim_process: SimProcess) -> None:
     """The link to drone 2 drops for 3 s and its pilot selects Hold meanwhile (before PX4's COM_OF_LOSS_T):
     when the link is back the companion sees Hold with HEARTBEAT ACTIVE, a takeover. It stops commanding and

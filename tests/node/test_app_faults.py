@@ -75,8 +75,6 @@ def test_stale_inputs_hold_then_resume(tmp_path: Path, spoil: Any, reason: str) 
     assert paused_details(tmp_path, app) == [reason]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 6: a mode change is told apart by a window after an "
-                                       "outage, not by HEARTBEAT.system_status")
 @pytest.mark.parametrize(("system_status", "state"), [
     (5, "autopilot_failsafe"),   # MAV_STATE_CRITICAL: the autopilot's own failsafe
     (6, "autopilot_failsafe"),   # EMERGENCY

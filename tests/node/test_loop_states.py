@@ -153,7 +153,6 @@ def test_command_rules() -> None:
     assert status_mode(FlightState.READY, False) == "idle"
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 6: no state for control ended by the autopilot's failsafe")
 def test_control_ended_by_the_autopilots_failsafe_is_its_own_state_left_only_by_start() -> None:
     failsafe = FlightState("autopilot_failsafe")
     assert status_mode(failsafe, False) == status_mode(failsafe, True) == "autopilot_failsafe"

@@ -40,8 +40,6 @@ def test_bad_connection_string_refused() -> None:
         VehicleLink(LinkConfig("14540", GeodeticOrigin(0.0, 0.0)))
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 6: a takeover does not carry the HEARTBEAT.system_status "
-                                       "that came with the mode change")
 @pytest.mark.parametrize(("system_status", "failsafe"), [(5, True), (6, True), (8, True), (4, False), (7, False)])
 def test_a_mode_change_we_did_not_command_carries_the_system_status_of_its_heartbeat(
         system_status: int, failsafe: bool) -> None:
