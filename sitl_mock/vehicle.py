@@ -277,6 +277,7 @@ class Vehicle:
             "last_setpoint_t": last_sp,
             "mode_since": self.mode_since, "guided_timeout_stop_t": self.guided_stop_t,
             "failsafe": self.failsafe_reason, "in_failsafe": self.autopilot.in_failsafe,
+            "system_status": self.autopilot.system_status(),
             "rc_present": self.rc_present, "rc_throttle": self.rc_throttle,
             "faults": self.faults.as_dict(self.now()),
             "links": [lk.stats() for lk in self.links],

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from pymavlink.dialects.v20 import common as mavlink2
 
 from .. import modes as M
+from .. import system_status as SS
 from ..airframe import Limits
 from ..geometry import wrap_pi
 from ..navigation import NAN, Setpoint
@@ -170,6 +171,9 @@ class ArduPilot(Autopilot):
     def in_failsafe(self) -> bool:
         return self.radio_failsafe or self.gcs_failsafe or self.ekf_failsafe
 
+    def system_status(self) -> int:
+        return SS.ardupilot(self.v.af.landed, self.in_failsafe)
+
     def may_arm(self) -> bool:
         """AP_Arming_Copter::rc_throttle_failsafe_checks: with the throttle failsafe on, no RC ever seen is
         "RC not found"; AP_Arming_Copter::gcs_failsafe_check: not during a GCS failsafe."""
@@ -227,17 +231,15 @@ class ArduPilot(Autopilot):
             self._failsafe_event("GCS lost", FS_GCS_MODE.get(fs, "RTL"), continue_guided=False)
 
     def _ekf(self, t: float, airborne: bool) -> None:
-        """No position estimate for a second: FS_EKF_ACTION (1 Land)."""
+        """No position estimate for a second while armed: the EKF failsafe (events.cpp failsafe_ekf_event),
+        FS_EKF_ACTION (1 Land) in the air."""
         v = self.v
-        lost = v.position_lost_for_s(t) > EKF_FAILSAFE_S
-        if not lost:
-            self.ekf_failsafe = False
-            return
-        if self.ekf_failsafe or not airborne or v.behaviour == M.LAND:
-            return
-        self.ekf_failsafe = True
-        v.failsafe_reason = "GPS lost"
-        v.set_mode("LAND", "position lost")
+        failing = v.af.armed and v.position_lost_for_s(t) > EKF_FAILSAFE_S
+        started = failing and not self.ekf_failsafe
+        self.ekf_failsafe = failing
+        if started and airborne and v.behaviour != M.LAND:
+            v.failsafe_reason = "GPS lost"
+            v.set_mode("LAND", "position lost")
 
     def _failsafe_event(self, reason: str, mode: str, continue_guided: bool) -> None:
         v = self.v

@@ -136,8 +136,12 @@ class Autopilot(ABC):
 
     @property
     def in_failsafe(self) -> bool:
-        """A failsafe action is being flown (HEARTBEAT.system_status CRITICAL)."""
+        """A failsafe is active (PX4: an action is flown; ArduPilot: a failsafe condition holds)."""
         return False
+
+    @abstractmethod
+    def system_status(self) -> int:
+        """HEARTBEAT.system_status (MAV_STATE) as the stack derives it (``sitl_mock/system_status.py``)."""
 
     def pilot_climb_m_s(self) -> float | None:
         """The climb rate (m/s) the pilot's throttle stick asks for in this mode; None: sticks not flown."""

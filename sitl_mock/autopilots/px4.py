@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from pymavlink.dialects.v20 import common as mavlink2
 
 from .. import modes as M
+from .. import system_status as SS
 from ..airframe import Limits
 from ..navigation import NAN, Setpoint
 from ..params import REAL32
@@ -243,6 +244,9 @@ class PX4(Autopilot):
     @property
     def in_failsafe(self) -> bool:
         return self.failsafe.in_failsafe
+
+    def system_status(self) -> int:
+        return SS.px4(self.v.af.armed, self.in_failsafe)
 
     def auto_disarm_delay_s(self, behaviour: str, took_off: bool) -> float:
         p = self.v.params
