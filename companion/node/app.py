@@ -47,6 +47,8 @@ T = TypeVar("T")
 
 #: the autopilot parameters after which it stops flying a dead companion's last setpoint (s)
 SETPOINT_LOSS_PARAMS = ("COM_OF_LOSS_T", "GUID_TIMEOUT")
+#: the share of the setpoint-loss timeout of silence from the autopilot after which setpoints stop (PX4)
+SILENCE_SHARE = 0.5
 #: the process's exit status when the start-up check refused the vehicle's failsafe configuration (the
 #: systemd unit does not restart on it: restarting does not change the parameters)
 EXIT_REFUSED = 3
@@ -169,6 +171,10 @@ class CompanionApp:
         if self.gimbal is not None:
             self.gimbal.on_control_lost.append(lambda who: self._from_thread(self._event, "gimbal_lost", str(who)))
         self.link.on_control_lost.append(lambda mode: self._from_thread(self._on_takeover, mode))
+        if setpoint_loss_s is not None and self.link.autopilot.fallback_ends_with_setpoints:
+            # PX4 leaves OFFBOARD COM_OF_LOSS_T after our last setpoint reached it and returns to it when one
+            # does again: stop streaming well before, measured by what we hear from it (docs/safety.md)
+            self.link.stop_streaming_after_silence(SILENCE_SHARE * setpoint_loss_s / k)
         if setpoint_loss_s is not None and setpoint_loss_s > c.gains.response_time_s:
             # if this process dies, the vehicle flies our last command that long: the avoidance barrier, the
             # geofence and the altitude margin must allow for it, not only for the vehicle's lag

@@ -71,6 +71,10 @@ class Autopilot(ABC):
     control_mode: str = "?"
     #: Parameters the start-up failsafe check reads.
     failsafe_params: tuple[str, ...] = ()
+    #: The setpoint-loss fallback ends by itself once setpoints reach the vehicle again (PX4: the offboard
+    #: fallback clears with its condition, failsafe.cpp checkModeFallback): after a silence of the link the
+    #: companion must stop streaming, or the fallback ends without an operator's start.
+    fallback_ends_with_setpoints: bool = False
 
     @abstractmethod
     def mode_name(self, custom_mode: int, base_mode: int) -> str:
@@ -181,6 +185,7 @@ class Px4Autopilot(Autopilot):
     mav_autopilot = MAV_AUTOPILOT_PX4
     control_mode = "OFFBOARD"
     hold_mode = "AUTO_LOITER"
+    fallback_ends_with_setpoints = True
     failsafe_params = PX4_PARAMS
     #: RTL returns at least this high (m): above it, at the current altitude
     rtl_altitude_param = ("RTL_RETURN_ALT", 1.0)

@@ -166,6 +166,9 @@ class VehicleLink:
         self._sub_lock = threading.Lock()
         self._in_control = False
         self._expect_mode_change_until = 0.0
+        self._silence_limit_s: float | None = None
+        self._last_autopilot_frame_s: float | None = None
+        self._silenced = False
         self._last_healthy_s = time.monotonic()
         self._unhealthy = False
         self._connected = False
@@ -382,7 +385,33 @@ class VehicleLink:
     ) -> None:
         self.send("command_long_send", target_system, target_component, command, confirmation, *p)
 
+    def stop_streaming_after_silence(self, silence_s: float | None) -> None:
+        """Send no more setpoints once nothing has come from the autopilot for ``silence_s`` (wall s; None:
+        never), until the next ``take_control``. For PX4, whose offboard-loss fallback ends by itself when
+        setpoints reach it again: after a silence it may have fallen back, and setpoints still streaming
+        when the link returns would put it back in OFFBOARD without an operator's ``start``."""
+        self._silence_limit_s = silence_s
+
+    @property
+    def streaming_stopped_by_silence(self) -> bool:
+        """The setpoints stopped after a silence of the autopilot (``stop_streaming_after_silence``)."""
+        return self._silenced
+
+    def _silent_too_long(self) -> bool:
+        limit, last = self._silence_limit_s, self._last_autopilot_frame_s
+        if self._silenced:
+            return True
+        if limit is None or last is None or not self._in_control or time.monotonic() - last <= limit:
+            return False
+        self._silenced = True
+        log.warning("nothing from the autopilot for %.2f s: setpoints stop, so that its failsafe is not ended "
+                    "by them when the link returns; an operator start takes control again", limit,
+                    extra={"event": "silence"})
+        return True
+
     def _send_position_target(self, f: dict[str, float | int]) -> None:
+        if self._silent_too_long():
+            return
         self.send(
             "set_position_target_local_ned_send",
             self.time_boot_ms(),
@@ -546,6 +575,7 @@ class VehicleLink:
                 "back without an explicit operator start"
             )
         self.takeover = None
+        self._silenced = False
         self._ap().take_control(self, timeout_s)
         self._expect_mode_change_until = 0.0
         self._in_control = True
@@ -553,6 +583,7 @@ class VehicleLink:
     def takeoff(self, altitude_m: float, timeout_s: float = 60.0) -> None:
         """Arm, climb to ``altitude_m`` above home and end in control (streaming zero velocity)."""
         self.takeover = None
+        self._silenced = False
         self._ap().takeoff(self, altitude_m, timeout_s)
         self._expect_mode_change_until = 0.0
         self._in_control = True
@@ -760,6 +791,8 @@ class VehicleLink:
         self._rates.count(mtype)
         self._loss.observe(msg.get_srcComponent(), msg.get_seq())
         from_autopilot = msg.get_srcComponent() == self.config.autopilot_component
+        if from_autopilot:
+            self._last_autopilot_frame_s = time.monotonic()
         if mtype != "HEARTBEAT" or from_autopilot:
             received_s = None
             if mtype == "GLOBAL_POSITION_INT" and rx_realtime_s is not None:

@@ -60,3 +60,29 @@ def test_a_mode_change_we_did_not_command_carries_the_system_status_of_its_heart
     assert not link.in_control
     assert lost == [ControlLost("AUTO_LOITER", system_status)] and link.takeover == lost[0]
     assert lost[0].by_failsafe is failsafe
+
+
+def test_setpoints_stop_after_a_silence_of_the_autopilot_until_the_next_take_control() -> None:
+    """PX4 returns to OFFBOARD by itself when setpoints reach it after its offboard-loss fallback: a link
+    silent for longer than the limit stops them for good (docs/safety.md, "The autopilot link drops")."""
+    from companion.vehicle.setpoints import ZERO_COMMAND, ned_velocity_fields
+
+    link = make()
+    sent: list[object] = []
+    link.send = lambda *a: sent.append(a)  # type: ignore[method-assign]
+    link.target_system, link._in_control = 1, True
+    link.stop_streaming_after_silence(0.2)
+    link._last_autopilot_frame_s = time.monotonic()
+    link._send_position_target(ned_velocity_fields(ZERO_COMMAND))
+    assert len(sent) == 1 and not link.streaming_stopped_by_silence
+    link._last_autopilot_frame_s = time.monotonic() - 0.3  # nothing heard for 0.3 s
+    link._send_position_target(ned_velocity_fields(ZERO_COMMAND))
+    assert len(sent) == 1 and link.streaming_stopped_by_silence
+    link._last_autopilot_frame_s = time.monotonic()  # the link is back: still nothing sent
+    link._send_position_target(ned_velocity_fields(ZERO_COMMAND))
+    assert len(sent) == 1
+    link.stop_streaming_after_silence(None)  # ArduPilot: GUIDED's timeout changes no mode, never stops
+    link._silenced = False
+    link._last_autopilot_frame_s = time.monotonic() - 10.0
+    link._send_position_target(ned_velocity_fields(ZERO_COMMAND))
+    assert len(sent) == 2
