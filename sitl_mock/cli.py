@@ -11,6 +11,7 @@ from pathlib import Path
 import click
 
 from .config import SimConfig, VehicleConfig
+from .firmware import DEFAULT_VERSION, Firmware, parse_version
 
 
 def _parse_home(text: str) -> tuple[float, float, float]:
@@ -87,8 +88,13 @@ def _parse_params(items: tuple[str, ...], instances: int) -> list[dict[str, floa
 @click.option("--local-port-base", default=24540, show_default=True, help="... from local port this+i.")
 @click.option("--gcs-port", default=14550, show_default=True, help="Ground-station port (0: no GCS link).")
 @click.option("--gcs-local-port-base", default=18570, show_default=True, help="GCS link i sends from this+i.")
+@click.option("--firmware-version", default=None, metavar="X.Y.Z",
+              help="The autopilot release (AUTOPILOT_VERSION; whether it can sign). Default: PX4 "
+                   f"{'.'.join(map(str, DEFAULT_VERSION['px4']))}, ArduPilot "
+                   f"{'.'.join(map(str, DEFAULT_VERSION['ardupilot']))}.")
 @click.option("--signing-key", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="File with a 32-byte MAVLink 2 signing key as hex: sign all, accept only signed.")
+              help="File with a 32-byte MAVLink 2 signing key as hex, provisioned on every vehicle: a release with "
+                   "signing signs all and accepts only signed; PX4 before 1.17 has none and ignores it.")
 @click.option("--control-port", default=0, show_default=True, help="JSON/UDP test control port (0: off).")
 @click.option("--truth", "truth_path", type=click.Path(dir_okay=False), default=None,
               help="Append ground truth as JSON lines to this file.")
@@ -105,7 +111,8 @@ def _parse_params(items: tuple[str, ...], instances: int) -> list[dict[str, floa
 @click.option("--wind", default="0,0", show_default=True, help="Wind N,E (m/s).")
 @click.option("--position-noise", default=0.0, show_default=True, help="1-sigma noise on reported positions (m).")
 def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: float, base_port: int,
-         local_port_base: int, gcs_port: int, gcs_local_port_base: int, signing_key: str | None,
+         local_port_base: int, gcs_port: int, gcs_local_port_base: int, firmware_version: str | None,
+         signing_key: str | None,
          control_port: int, truth_path: str | None, truth_rate: float, loss_pct: float, latency_ms: float,
          jitter_ms: float, camera_range_zoom_only: bool, camera_proxy: bool, focal_range: str, params: tuple[str, ...],
          wind: str, position_noise: float) -> None:
@@ -122,12 +129,21 @@ def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: fl
     wn, we = (float(v) for v in wind.split(","))
     overrides = _parse_params(params, instances)
     key = _read_key(signing_key) if signing_key else None
+    if firmware_version is not None:
+        try:
+            parse_version(firmware_version)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--firmware-version") from None
+    firmware = Firmware.of(autopilot, firmware_version)
+    if key is not None and not firmware.has_signing:
+        click.echo(f"sitl_mock: {firmware.name} has no MAVLink signing: --signing-key ignored (sends unsigned, "
+                   "takes every frame unchecked)", err=True)
     configs = []
     for i in range(instances):
         cam = CameraConfig(focal_min_mm=fmin, focal_max_mm=fmax, focal_length_zoom=not camera_range_zoom_only)
         cam.focal_mm = min(max(cam.focal_mm, fmin), fmax)
         configs.append(VehicleConfig(
-            instance=i, autopilot=autopilot,  # type: ignore[arg-type]
+            instance=i, autopilot=autopilot, firmware_version=firmware_version,  # type: ignore[arg-type]
             home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
             spawn_e_m=points[i][0], spawn_n_m=points[i][1],
             target_port=base_port + i, local_port=local_port_base + i if local_port_base else 0,

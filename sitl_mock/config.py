@@ -55,6 +55,7 @@ class VehicleConfig:
 
     instance: int = 0
     autopilot: Autopilot = "px4"
+    firmware_version: str | None = None  # "1.15.0": the release it runs (None: the flavour's; sitl_mock/firmware.py)
     home_lat_deg: float = 47.397742  # the swarm origin (PX4 SITL's default home)
     home_lon_deg: float = 8.545594
     home_alt_m: float = 488.0

@@ -23,7 +23,7 @@ class Link(asyncio.DatagramProtocol):
 
     def __init__(self, name: str, default_remote: tuple[str, int], faults: Faults, rng: random.Random,
                  now: Callable[[], float], on_message: Callable[[Any, Link], None],
-                 signing_key: bytes | None) -> None:
+                 signing_key: bytes | None, accepts_unsigned: Callable[[int], bool] | None = None) -> None:
         self.name = name
         self.remote = default_remote
         self.faults = faults
@@ -33,9 +33,12 @@ class Link(asyncio.DatagramProtocol):
         self.transport: asyncio.DatagramTransport | None = None
         self.parser = mavlink2.MAVLink(None)
         self.parser.robust_parsing = True
-        if signing_key is not None:
+        if signing_key is not None:  # None: no signing at all, a signed frame is taken unchecked (as MAVLink's C
+            # library with mavlink_status_t.signing == NULL)
             self.parser.signing.secret_key = signing_key
             self.parser.signing.timestamp = new_signing_timestamp()
+            if accepts_unsigned is not None:  # the ids the stack takes unsigned (or wrongly signed) all the same
+                self.parser.signing.allow_unsigned_callback = lambda _mav, msgid: accepts_unsigned(msgid)
         self.signing = signing_key is not None
         self.rx_frames = 0
         self.rx_dropped = 0
@@ -123,6 +126,7 @@ class Link(asyncio.DatagramProtocol):
     def stats(self) -> dict[str, object]:
         return {
             "remote": f"{self.remote[0]}:{self.remote[1]}",
+            "signing": self.signing,
             "rx_frames": self.rx_frames,
             "rx_dropped": self.rx_dropped,
             "rx_bad": self.rx_bad,

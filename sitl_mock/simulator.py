@@ -83,7 +83,8 @@ class Simulator:
             if c.gcs_port:
                 pairs.append(("gcs", (c.host, c.gcs_port), c.gcs_local_port))
             for name, remote, local in pairs:
-                link = Link(name, remote, v.faults, v.rng, self.clock, v.handle, self.sim.signing_key)
+                link = Link(name, remote, v.faults, v.rng, self.clock, v.handle,
+                            v.firmware.signing_key(self.sim.signing_key), v.firmware.accepts_unsigned)
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 sock.setblocking(False)
                 sock.bind((c.host, local))

@@ -21,6 +21,7 @@ from . import modes as M
 from .camera_model import CameraModel
 from .config import SimConfig, VehicleConfig
 from .faults import Faults
+from .firmware import Firmware
 from .geometry import (
     LocalTangentPlane,
     quat_from_euler_zyx,
@@ -126,6 +127,7 @@ class Vehicle:
         self.sim = sim
         self.now = now
         self.px4 = cfg.autopilot == "px4"
+        self.firmware = Firmware.of(cfg.autopilot, cfg.firmware_version)  # the release: version, signing
         self.sysid = cfg.sysid
         self.params = ParamStore(cfg.autopilot, self.sysid, cfg.params)
         self.rng = random.Random(cfg.seed if cfg.seed is not None else 1000 + cfg.instance)
@@ -164,9 +166,10 @@ class Vehicle:
         # MAVLink encoders, one per component
         self.enc = {COMP_AUTOPILOT: mavlink2.MAVLink(None, self.sysid, COMP_AUTOPILOT),
                     COMP_CAMERA: mavlink2.MAVLink(None, self.sysid, COMP_CAMERA)}
-        if sim.signing_key is not None:
+        key = self.firmware.signing_key(sim.signing_key)  # None: a release without signing ignores the key
+        if key is not None:
             for link_id, enc in enumerate(self.enc.values()):
-                enc.signing.secret_key = sim.signing_key
+                enc.signing.secret_key = key
                 enc.signing.sign_outgoing = True
                 enc.signing.link_id = link_id
                 enc.signing.timestamp = new_signing_timestamp()
@@ -1126,8 +1129,7 @@ class Vehicle:
         # the stacks' own sets: PX4 Mavlink::send_autopilot_capabilities (16: PARAM_ENCODE_BYTEWISE, since
         # v1.13); ArduPilot GCS_MAVLINK(_Copter)::capabilities declares neither parameter encoding (it casts)
         caps = 0xECFF if self.px4 else 0xF9EF
-        # flight_sw_version: major << 24 | minor << 16 | patch << 8 | 255 (official): PX4 1.15.0, ArduPilot 4.5.7
-        sw = (1 << 24) | (15 << 16) | 255 if self.px4 else (4 << 24) | (5 << 16) | (7 << 8) | 255
+        sw = self.firmware.flight_sw_version  # the release's: major << 24 | minor << 16 | patch << 8 | type
         return mavlink2.MAVLink_autopilot_version_message(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
                                                           0x5100 + self.sysid)
 

@@ -84,7 +84,9 @@ def running_stack(d: Path, *, pki: Path | None = None, mavlink_key: Path | None 
     op = None
     try:
         sitl = start_vehicle_model(params=FAST_CLIMB_PX4, speed=speed, local_port_base=vehicle_local_port,
-                                   extra=["--signing-key", str(mavlink_key)] if mavlink_key is not None else [],
+                                   # PX4 signs from v1.17 on (v1.14-v1.16 have no signing: docs/sitl.md)
+                                   extra=["--signing-key", str(mavlink_key), "--firmware-version", "1.18.0"]
+                                   if mavlink_key is not None else [],
                                    log_path=d / "logs" / "sitl.log")
         children.append(sitl.child)
         vport, control, mesh_port = sitl.port, sitl.control_port, free_port()

@@ -23,14 +23,24 @@ def _local_port(sp: VehicleModel) -> int:
     return int(sp.args[sp.args.index("--local-port-base") + 1])
 
 
-def test_signing(vehicle_models: Callable[..., VehicleModel], mav_factory: Callable[..., MavClient],
-                 tmp_path: Path) -> None:
+def _keyfile(tmp_path: Path) -> Path:
     keyfile = tmp_path / "key.hex"
     keyfile.write_text(KEY.hex() + "\n")
-    sp = vehicle_models(autopilot="px4", extra=["--signing-key", str(keyfile)])
+    return keyfile
+
+
+@pytest.mark.parametrize(("autopilot", "version"), [("ardupilot", None), ("px4", "1.18.0")])
+def test_signing(vehicle_models: Callable[..., VehicleModel], mav_factory: Callable[..., MavClient],
+                 tmp_path: Path, autopilot: str, version: str | None) -> None:
+    """A release that can sign (ArduPilot; PX4 from v1.17), with the key provisioned: signs all it sends,
+    rejects every unsigned or wrongly signed command."""
+    extra = ["--signing-key", str(_keyfile(tmp_path))] + (["--firmware-version", version] if version else [])
+    sp = vehicle_models(autopilot=autopilot, extra=extra)
     good = mav_factory(sp.ports[0], key=KEY)
     hb = good.wait_heartbeat()
     assert hb.get_signed()  # the vehicle signs what it sends
+    if autopilot == "ardupilot":
+        assert good.command(176, 1, 4).result == ACCEPTED  # GUIDED: ArduPilot arms there
     ack = good.command(400, 1)
     assert ack is not None and ack.result == ACCEPTED
     with ControlClient(sp.control_port) as cc:
@@ -64,6 +74,46 @@ def test_signing(vehicle_models: Callable[..., VehicleModel], mav_factory: Calla
     with ControlClient(sp.control_port) as cc:
         assert cc.truth(0)["armed"]
         assert cc.truth(0)["links"][0]["rx_unsigned_rejected"] >= 2
+        assert cc.truth(0)["links"][0]["signing"]
+
+
+@pytest.mark.parametrize("version", [None, "1.16.2"])
+def test_px4_before_1_17_has_no_signing_and_ignores_the_key(
+        vehicle_models: Callable[..., VehicleModel], mav_factory: Callable[..., MavClient], tmp_path: Path,
+        version: str | None) -> None:
+    """PX4 v1.14-v1.16 have no signing code: with the key given, everything still goes out unsigned, and
+    unsigned and signed frames alike are taken (the signature unchecked), as MAVLink's C library does with
+    no signing struct. AUTOPILOT_VERSION says which release it is."""
+    extra = ["--signing-key", str(_keyfile(tmp_path))] + (["--firmware-version", version] if version else [])
+    sp = vehicle_models(autopilot="px4", extra=extra)
+    signed = mav_factory(sp.ports[0], key=KEY)
+    signed.mav.signing.allow_unsigned_callback = lambda _mav, _msgid: True  # signs, but hears the unsigned
+    hb = signed.wait_heartbeat()
+    assert not hb.get_signed()
+    av = signed.recv("AUTOPILOT_VERSION", 3) if signed.command(512, 148).result == ACCEPTED else None
+    assert av is not None and av.flight_sw_version == (0x010F00FF if version is None else 0x011002FF)
+    assert not av.get_signed()
+    with ControlClient(sp.control_port) as cc:
+        assert not cc.truth(0)["links"][0]["signing"]
+        signed.close()
+        plain = mav_factory(sp.ports[0])  # no key at all: taken the same
+        plain.wait_heartbeat()
+        ack = plain.command(400, 1)
+        assert ack is not None and ack.result == ACCEPTED and not ack.get_signed()
+        wait_until(lambda: cc.truth(0)["armed"], 2.0)
+        link = cc.truth(0)["links"][0]
+        assert link["rx_unsigned_rejected"] == 0 and link["rx_badsig_rejected"] == 0
+    assert "no MAVLink signing: --signing-key ignored" in sp.child.tail(100_000)
+
+
+def test_a_bad_firmware_version_is_refused_naming_it() -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "sitl_mock", "--firmware-version", "1.15", "--gcs-port", "0"],
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 2
+    assert "--firmware-version" in out.stderr and "MAJOR.MINOR.PATCH" in out.stderr
 
 
 def test_loss_blackout_latency(vehicle_models: Callable[..., VehicleModel],
