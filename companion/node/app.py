@@ -39,7 +39,7 @@ from companion.node.loop import FixedRateLoop
 from companion.node.states import IN_CONTROL, FlightState, accept, stagger_altitude_m, status_mode
 from companion.node.tick import ControlCore, MapRefused, ReadBack, mesh_to_controller_neighbour, parse_operator_map
 from companion.record.format import RecordWriter
-from companion.vehicle.errors import FailsafeConfigError
+from companion.vehicle.errors import FailsafeConfigError, UnsignedAutopilotError
 
 log = logging.getLogger("companion")
 T = TypeVar("T")
@@ -49,6 +49,9 @@ SETPOINT_LOSS_PARAMS = ("COM_OF_LOSS_T", "GUID_TIMEOUT")
 #: the process's exit status when the start-up check refused the vehicle's failsafe configuration (the
 #: systemd unit does not restart on it: restarting does not change the parameters)
 EXIT_REFUSED = 3
+#: ... when it holds a MAVLink signing key and the autopilot sends unsigned (PX4 before v1.17 cannot sign; an
+#: ArduPilot with no key set up): nor does restarting fix that
+EXIT_SIGNING_REFUSED = 4
 #: read-back problems that mean the autopilot's data is not reaching us (an outage of the link)
 OUTAGE = ("autopilot link lost", "telemetry stale", "no position")
 #: a switch to the autopilot's hold mode this soon (simulated s) after an outage is its own offboard-loss
@@ -122,6 +125,14 @@ class CompanionApp:
         if self.record is not None:
             self.record.write("event", t=self.t(), event="refused", detail=exc.reason, autopilot=exc.autopilot,
                               refused=[{"param": f.param, "value": f.value, "text": f.text} for f in exc.refused])
+
+    def _refuse_unsigned(self, exc: UnsignedAutopilotError) -> None:
+        """The link holds a signing key and the autopilot sends unsigned MAVLink: one log line naming the stack
+        and the release, and a ``refused`` event in the flight record, before exiting."""
+        log.error("refused to fly: %s", exc, extra={"event": "refused"})
+        if self.record is not None:
+            self.record.write("event", t=self.t(), event="refused", detail=str(exc), autopilot=exc.autopilot,
+                              version=exc.version, system=exc.system)
 
     # ------------------------------------------------------------------ set-up
     def _open_vehicle(self) -> None:
@@ -225,6 +236,9 @@ class CompanionApp:
             except FailsafeConfigError as exc:
                 self._refuse(exc)
                 return EXIT_REFUSED
+            except UnsignedAutopilotError as exc:
+                self._refuse_unsigned(exc)
+                return EXIT_SIGNING_REFUSED
             await asyncio.to_thread(self._open_mesh)
             assert self.core is not None
             if self.record is not None:

@@ -3,6 +3,8 @@
 The configuration is read and checked first; a bad file exits with status 2 and a message naming the key,
 before any MAVLink or mesh traffic. A vehicle whose failsafe parameters the start-up check refuses
 (docs/safety.md) exits with status 3, naming each refused parameter and its value, without taking control.
+With a MAVLink signing key and an autopilot that sends unsigned (it cannot sign, or has no key set up), it
+exits with status 4, naming the stack and its release.
 Any other failure exits with 1. SIGINT/SIGTERM stop it cleanly (status 0): the vehicle is left holding and
 the gimbal released.
 """

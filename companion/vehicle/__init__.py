@@ -39,6 +39,7 @@ from companion.vehicle.errors import (
     ControlError,
     FailsafeConfigError,
     GimbalError,
+    UnsignedAutopilotError,
     VehicleLinkError,
 )
 from companion.vehicle.failsafe import FailsafeReport, Finding
@@ -65,6 +66,7 @@ __all__ = [
     "ParamEncoding",
     "Px4Autopilot",
     "SetpointStreamer",
+    "UnsignedAutopilotError",
     "VehicleLink",
     "VehicleLinkError",
     "VehicleState",

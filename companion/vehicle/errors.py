@@ -4,7 +4,8 @@
 ``CommandError`` is an acknowledged command that failed; it carries the command id and the MAV_RESULT
 (``None`` when no COMMAND_ACK came back at all). ``ControlError`` is about taking/keeping control of the
 vehicle (mode switch refused, pilot took over). ``FailsafeConfigError`` is a start-up check that refused the
-vehicle's failsafe configuration.
+vehicle's failsafe configuration. ``UnsignedAutopilotError``: the link holds a signing key and the autopilot
+sends unsigned MAVLink (its stack cannot sign, or no key was set up on it).
 
 ``gimbal/`` is a library that does not import this package (docs/architecture.md, layer rules): it owns
 ``GimbalError`` and ``CameraError`` (re-exported here), and names what its link raises, ``gimbal.errors.LinkError``
@@ -76,3 +77,16 @@ class FailsafeConfigError(VehicleLinkError):
             f"{autopilot} failsafe configuration refused: {self.reason}. Set the parameters, or name each in "
             "the companion configuration's vehicle.failsafe_override" + (f"\n{summary}" if summary else "")
         )
+
+
+class UnsignedAutopilotError(VehicleLinkError):
+    """Signing is configured but the autopilot sends unsigned MAVLink, so the link (which takes signed frames
+    only) cannot use it. ``autopilot`` is the stack ("PX4", "ArduPilot", or "MAV_AUTOPILOT n") from the
+    unsigned HEARTBEAT, ``version`` its release from the unsigned AUTOPILOT_VERSION ("1.15.0"; None when none
+    came), ``system`` its MAVLink system id, ``advice`` why, and what to do."""
+
+    def __init__(self, autopilot: str, version: str | None, system: int, advice: str) -> None:
+        self.autopilot, self.version, self.system, self.advice = autopilot, version, system, advice
+        who = f"{autopilot} {version}" if version else f"{autopilot}, version unknown: no AUTOPILOT_VERSION came"
+        super().__init__(f"signing is configured but the autopilot ({who}, sysid {system}) sends unsigned "
+                         f"MAVLink: {advice}")

@@ -38,7 +38,10 @@ the link keeps streaming (the autopilot's own loss timeouts apply) and resumes b
 return (stream rates are re-requested; ``reconnects`` counts it).
 
 Signing: ``LinkConfig.signing_key_path`` enables MAVLink 2 signing (outgoing signed, unsigned incoming
-rejected); the timestamp is persisted beside the key.
+rejected); the timestamp is persisted beside the key. An autopilot heard only unsigned (PX4 before v1.17
+cannot sign; ArduPilot signs only with a key set up on it) is diagnosed from its unsigned HEARTBEAT and
+AUTOPILOT_VERSION, which go nowhere else, and ``open`` raises ``UnsignedAutopilotError`` naming its stack and
+release within a few seconds (``signing_check.py``); the link never falls back to unsigned traffic.
 """
 
 from __future__ import annotations
@@ -70,6 +73,12 @@ from companion.vehicle.params import (
 from companion.vehicle.receiver import Receiver
 from companion.vehicle.setpoints import SetpointStreamer
 from companion.vehicle.signing import TimestampStore, load_signing_key
+from companion.vehicle.signing_check import (
+    DIAGNOSED_IDS,
+    MSG_ID_AUTOPILOT_VERSION,
+    UnsignedAutopilotWatch,
+    frame_id_if_unsigned,
+)
 from companion.vehicle.state import LinkHealth, LossMeter, RateMeter, StateTracker, VehicleState
 from companion.vehicle.transport import Transport, open_transport
 
@@ -173,6 +182,9 @@ class VehicleLink:
         self._timestamps: TimestampStore | None = None
         self._last_ts_save_s = 0.0
         self._refused: VehicleLinkError | None = None
+        self._unsigned: UnsignedAutopilotWatch | None = None  # with a key: what an unsigned autopilot said
+        self._plain: Any = None  # a codec with no key, for that diagnosis only
+        self._unsigned_lock = threading.Lock()
         self._position_watcher: Callable[[], None] | None = None
         self._positions_settled = 0  # position_updates at the last settle()
         self.position_updates = 0  # GLOBAL_POSITION_INT messages from our autopilot (a new fix for a tick)
@@ -197,7 +209,8 @@ class VehicleLink:
             self._setup_signing(self.config.signing_key_path)
         self.receive_stamps = self._transport.receive_stamps
         self._receiver = Receiver(self._transport, self._mav, self._handle, self._on_drop, self._check_connection,
-                                  self.config.backstop_s, eager=self._read_eagerly)
+                                  self.config.backstop_s, eager=self._read_eagerly,
+                                  on_rejected=self._on_rejected if self._unsigned is not None else None)
         self._receiver.drop_ids.update(self._known_ids(self.config.drop_messages))
         self._stop.clear()
         self._receiver.start()
@@ -208,6 +221,8 @@ class VehicleLink:
             self._start_thread(self._heartbeat_loop, "mavlink-heartbeat")
         deadline = time.monotonic() + timeout_s
         while self.autopilot is None and self._refused is None and time.monotonic() < deadline:
+            if self._unsigned is not None:
+                self._diagnose_unsigned()
             time.sleep(0.02)
         if self.autopilot is None:
             self.close()
@@ -627,6 +642,54 @@ class VehicleLink:
         signing.link_id = self.config.signing_link_id
         signing.timestamp = self._timestamps.initial()
         self._save_timestamp(force=True)
+        self._unsigned = UnsignedAutopilotWatch(self.config.autopilot_component, self.config.target_system)
+        self._plain = type(self._mav)(None)  # no key: reads a rejected frame for the diagnosis, nothing more
+        self._plain.robust_parsing = True
+
+    def _on_rejected(self, frame: bytes, address: Any) -> None:
+        """On the receiver: a frame signing refused. Before the autopilot is found, an unsigned HEARTBEAT or
+        AUTOPILOT_VERSION is read for the diagnosis only (never for the state, the waits, the subscribers or
+        the peer list)."""
+        watch = self._unsigned
+        if watch is None or self.autopilot is not None or frame_id_if_unsigned(frame) not in DIAGNOSED_IDS:
+            return
+        try:
+            msg = self._plain.decode(bytearray(frame))
+        except Exception:  # pymavlink's MAVError, or a struct error: not a frame to diagnose by
+            return
+        with self._unsigned_lock:
+            first = watch.system is None
+            if watch.feed(msg, address, time.monotonic()) and first:
+                log.warning("system %d sends unsigned MAVLink, and this link holds a signing key: finding out why",
+                            msg.get_srcSystem())
+
+    def _diagnose_unsigned(self) -> None:
+        """In ``open``'s wait: ask the unsigned autopilot its version (signed; such a stack checks nothing),
+        and refuse once the diagnosis has its verdict."""
+        watch = self._unsigned
+        assert watch is not None
+        now = time.monotonic()
+        with self._unsigned_lock:
+            verdict = watch.verdict(now)
+            ask = verdict is None and watch.next_request(now)
+            system, address = watch.system, watch.address
+        if verdict is not None:  # raised by open(): its caller logs it
+            self._refused = verdict
+        elif ask and system is not None:
+            self._request_unconfirmed(system, address, MSG_ID_AUTOPILOT_VERSION)
+
+    def _request_unconfirmed(self, system: int, address: Any, message_id: int) -> None:
+        """One MAV_CMD_REQUEST_MESSAGE to a peer heard only unsigned, to that address alone: it is not
+        answered from now on (``Transport.send_once``) and its reply is not awaited here."""
+        mav, transport = self._mav, self._transport
+        if mav is None or transport is None:
+            return
+        msg = mav.command_long_encode(system, self.config.autopilot_component, MAV_CMD_REQUEST_MESSAGE, 0,
+                                      message_id, 0, 0, 0, 0, 0, 0)
+        with self._send_lock:
+            buf = msg.pack(mav)  # signed, as everything this link sends
+            mav.seq = (mav.seq + 1) % 256
+            transport.send_once(buf, address)
 
     def _save_timestamp(self, force: bool = False) -> None:
         if self._timestamps is None or self._mav is None:

@@ -34,7 +34,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from companion.vehicle.transport import Chunk, Transport
+from companion.vehicle.transport import Address, Chunk, Transport
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +49,9 @@ PREFETCH_LEAD_S = 0.003
 class Receiver:
     """Reads ``transport``, decodes with ``codec`` (a pymavlink ``MAVLink``) and calls
     ``on_message(msg, rx_realtime_s)`` for every valid message, ``on_drop(system, component, seq)`` for a
-    frame dropped unparsed, and ``after_read()`` after each turn. See the module docstring."""
+    frame dropped unparsed, ``on_rejected(frame, address)`` for a frame refused by signing (its bytes, never
+    decoded into the state: for the link's diagnosis of an unsigned autopilot) and ``after_read()`` after
+    each turn. See the module docstring."""
 
     def __init__(
         self,
@@ -60,8 +62,10 @@ class Receiver:
         after_read: Callable[[], None],
         backstop_s: float,
         eager: Callable[[], bool] = lambda: False,
+        on_rejected: Callable[[bytes, Address | None], None] | None = None,
     ) -> None:
         self._transport = transport
+        self._on_rejected = on_rejected
         self._codec = codec
         self._on_message = on_message
         self._on_drop = on_drop
@@ -249,6 +253,8 @@ class Receiver:
             if msg.get_type() == "BAD_DATA":  # bad CRC, bad or missing signature: not from a peer we trust
                 if "signature" in str(getattr(msg, "reason", "")):
                     self.signature_rejected += 1
+                    if self._on_rejected is not None:
+                        self._on_rejected(bytes(msg.data), chunk.address)
                 continue
             valid = True
             self._on_message(msg, chunk.rx_realtime_s)

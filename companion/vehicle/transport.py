@@ -64,6 +64,11 @@ class Transport(Protocol):
         """A valid frame came from ``address``: answer it from now on."""
         ...
 
+    def send_once(self, buf: bytes, address: Address | None) -> None:
+        """Send one frame to ``address`` (UDP; elsewhere: to the peer) without answering it from now on: a
+        request to a peer not confirmed (the signing diagnosis asks an unsigned autopilot its version)."""
+        ...
+
     def close(self) -> None:
         """Release the socket or device."""
         ...
@@ -121,6 +126,13 @@ class UdpTransport:
     def confirm_peer(self, address: Address | None) -> None:
         if self.listening and address is not None:
             self._peers[address] = self._clock()
+
+    def send_once(self, buf: bytes, address: Address | None) -> None:
+        if self.listening and address is not None:
+            self._send_to(buf, address)
+        elif not self.listening:
+            assert self._destination is not None
+            self._send_to(buf, self._destination)
 
     def write(self, buf: bytes) -> None:
         if not self.listening:
@@ -181,6 +193,9 @@ class MavfileTransport:
 
     def confirm_peer(self, address: Address | None) -> None:
         pass
+
+    def send_once(self, buf: bytes, address: Address | None) -> None:
+        self.write(buf)  # one peer: the other end of the TCP connection or serial line
 
     def write(self, buf: bytes) -> None:
         if not self._lock.acquire(blocking=False):  # reconnecting (for seconds): the frame is lost, not waited on

@@ -8,6 +8,7 @@ the end runs a real UDP socket as a vehicle that answers nothing (so its version
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import socket
 import threading
@@ -19,8 +20,10 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-XFAIL = pytest.mark.xfail(strict=True, reason="issue 21 item 4: a signed-only link to an unsigned autopilot "
-                                              "waits for a heartbeat that never comes, then names nothing")
+from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink
+from companion.vehicle.errors import UnsignedAutopilotError, VehicleLinkError
+from companion.vehicle.signing_check import UnsignedAutopilotWatch, firmware_version_text
+
 PX4, ARDUPILOT, INVALID = 12, 3, 8
 QUAD, GCS = 2, 6
 
@@ -37,21 +40,13 @@ def _version(sw: int, system: int = 1, component: int = 1) -> Any:
     return enc.decode(bytearray(msg.pack(enc)))
 
 
-@XFAIL
 @pytest.mark.parametrize(("sw", "text"), [(0x010F00FF, "1.15.0"), (0x011002FF, "1.16.2"), (0x040507FF, "4.5.7"),
                                           (0x01110040, "1.17.0 alpha"), (0x010E03C0, "1.14.3 rc")])
 def test_flight_sw_version_as_a_release(sw: int, text: str) -> None:
-    from companion.vehicle.signing_check import firmware_version_text
-
     assert firmware_version_text(sw) == text
 
 
-@XFAIL
 def test_px4_before_1_17_is_named_with_its_version_and_the_way_out() -> None:
-    from companion.vehicle.signing_check import UnsignedAutopilotWatch
-
-    from companion.vehicle.errors import UnsignedAutopilotError, VehicleLinkError
-
     w = UnsignedAutopilotWatch(autopilot_component=1)
     assert w.feed(_hb(PX4, system=1), ("127.0.0.1", 24540), now=10.0)
     assert w.system == 1 and w.address == ("127.0.0.1", 24540)
@@ -65,10 +60,7 @@ def test_px4_before_1_17_is_named_with_its_version_and_the_way_out() -> None:
     assert "before v1.17" in text and "no MAVLink signing" in text and "vehicle.signing_key" in text
 
 
-@XFAIL
 def test_a_px4_that_can_sign_is_told_to_provision_the_key() -> None:
-    from companion.vehicle.signing_check import UnsignedAutopilotWatch
-
     w = UnsignedAutopilotWatch()
     w.feed(_hb(PX4, system=4), None, now=0.0)
     w.feed(_version(0x011200FF, system=4), None, now=0.1)
@@ -77,10 +69,7 @@ def test_a_px4_that_can_sign_is_told_to_provision_the_key() -> None:
     assert "(PX4 1.18.0, sysid 4)" in str(err) and "provision" in str(err) and "before v1.17" not in str(err)
 
 
-@XFAIL
 def test_ardupilot_is_told_about_setup_signing() -> None:
-    from companion.vehicle.signing_check import UnsignedAutopilotWatch
-
     w = UnsignedAutopilotWatch()
     w.feed(_hb(ARDUPILOT), None, now=0.0)
     w.feed(_version(0x040507FF), None, now=0.2)
@@ -90,10 +79,7 @@ def test_ardupilot_is_told_about_setup_signing() -> None:
     assert "SERIALn_PROTOCOL" in str(err)
 
 
-@XFAIL
 def test_no_version_still_names_the_stack_once_the_wait_is_over() -> None:
-    from companion.vehicle.signing_check import UnsignedAutopilotWatch
-
     w = UnsignedAutopilotWatch(window_s=3.0)
     w.feed(_hb(PX4), None, now=0.0)
     assert w.next_request(now=0.0)  # ask for AUTOPILOT_VERSION at once ...
@@ -105,10 +91,7 @@ def test_no_version_still_names_the_stack_once_the_wait_is_over() -> None:
     assert "(PX4, version unknown: no AUTOPILOT_VERSION came, sysid 1)" in str(err)
 
 
-@XFAIL
 def test_only_the_autopilot_is_diagnosed() -> None:
-    from companion.vehicle.signing_check import UnsignedAutopilotWatch
-
     w = UnsignedAutopilotWatch(autopilot_component=1, target_system=2)
     assert not w.feed(_hb(PX4, system=1), None, now=0.0)  # not our system
     assert not w.feed(_hb(PX4, system=2, component=100), None, now=0.0)  # the camera
@@ -120,10 +103,7 @@ def test_only_the_autopilot_is_diagnosed() -> None:
     assert w.verdict(now=100.0) is not None
 
 
-@XFAIL
 def test_an_unsupported_autopilot_is_named_by_its_number() -> None:
-    from companion.vehicle.signing_check import UnsignedAutopilotWatch
-
     w = UnsignedAutopilotWatch()
     w.feed(_hb(autopilot=4), None, now=0.0)  # MAV_AUTOPILOT_OPENPILOT
     err = w.verdict(now=10.0)
@@ -172,12 +152,8 @@ def unsigned_px4() -> Iterator[tuple[int, list[bytes]]]:
         sock.close()
 
 
-@XFAIL
 def test_the_link_refuses_at_start_up_and_never_uses_the_unsigned_frames(
         unsigned_px4: tuple[int, list[bytes]], key_path: Path) -> None:
-    from companion.vehicle import GeodeticOrigin, LinkConfig, VehicleLink
-    from companion.vehicle.errors import UnsignedAutopilotError
-
     port, reached = unsigned_px4
     link = VehicleLink(LinkConfig(f"udpin://127.0.0.1:{port}", GeodeticOrigin(47.397742, 8.545594, 488.0),
                                   signing_key_path=str(key_path)))
@@ -188,7 +164,9 @@ def test_the_link_refuses_at_start_up_and_never_uses_the_unsigned_frames(
     assert err.value.autopilot == "PX4" and err.value.version is None and err.value.system == 1
     # nothing of it reached the state: no autopilot, no heartbeat, no message counted
     assert link.autopilot is None and link.target_system is None
-    assert link.state().mode is None and link.health().messages_received == 0
+    fresh = VehicleLink(link.config).state()
+    assert dataclasses.replace(link.state(), time_s=0.0) == dataclasses.replace(fresh, time_s=0.0)
+    assert link.health().heartbeat_age_s is None and link.health().messages_received == 0
     # what the vehicle got: only signed AUTOPILOT_VERSION requests (MAV_CMD_REQUEST_MESSAGE 148)
     decoder = mavlink2.MAVLink(None)
     decoder.signing.secret_key = bytes(range(1, 33))  # the key in key_path

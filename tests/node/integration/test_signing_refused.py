@@ -10,20 +10,15 @@ from pathlib import Path
 
 import pytest
 
+from companion.node.app import EXIT_SIGNING_REFUSED
 from companion.sim.configs import to_toml
 from companion.sim.procs import python_argv
-from tests.harness import ChildProcess, start_vehicle_model
+from tests.harness import REPO, ChildProcess, start_vehicle_model
 from tests.node.helpers import good_config
 
-XFAIL = pytest.mark.xfail(strict=True, reason="issue 21 item 4: the companion waits 30 s for a signed heartbeat "
-                                              "that never comes, then exits 1 naming nothing")
 
-
-@XFAIL
 @pytest.mark.timeout(90)
 def test_px4_without_signing_exits_at_start_up_naming_it(tmp_path: Path) -> None:
-    from companion.node.app import EXIT_SIGNING_REFUSED
-
     key = tmp_path / "mavlink.key"
     key.write_text(bytes(range(1, 33)).hex() + "\n")
     key.chmod(0o600)
@@ -50,11 +45,8 @@ def test_px4_without_signing_exits_at_start_up_naming_it(tmp_path: Path) -> None
     assert refused["autopilot"] == "PX4" and refused["version"] == "1.15.0" and "unsigned" in refused["detail"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 4: no exit status of its own for a signing refusal yet")
 def test_the_unit_does_not_restart_on_a_refusal() -> None:
     """systemd: a refused start-up (bad configuration 2, failsafe parameters 3, signing 4) is not retried."""
-    from tests.harness import REPO
-
     unit = (REPO / "deploy" / "ptzcov-companion.service").read_text()
     [line] = [ln for ln in unit.splitlines() if ln.startswith("RestartPreventExitStatus=")]
     assert set(line.split("=", 1)[1].split()) >= {"2", "3", "4"}

@@ -9,12 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from companion.vehicle.errors import UnsignedAutopilotError
 from sitl_mock.control import ControlClient
 from tests.harness import open_link, start_vehicle_model
 
 pytestmark = pytest.mark.timeout(60)
-XFAIL = pytest.mark.xfail(strict=True, reason="issue 21 item 4: a signed-only link to an unsigned autopilot "
-                                              "waits for a heartbeat that never comes, then names nothing")
 
 
 def _key(tmp_path: Path) -> Path:
@@ -24,7 +23,6 @@ def _key(tmp_path: Path) -> Path:
     return key
 
 
-@XFAIL
 @pytest.mark.parametrize(("autopilot", "extra", "named", "says"), [
     ("px4", [], "PX4 1.15.0", "PX4 before v1.17 has no MAVLink signing"),
     ("px4", ["--firmware-version", "1.16.2"], "PX4 1.16.2", "PX4 before v1.17 has no MAVLink signing"),
@@ -32,8 +30,6 @@ def _key(tmp_path: Path) -> Path:
 ])
 def test_a_key_and_an_unsigned_autopilot_fail_at_start_up_naming_stack_and_version(
         tmp_path: Path, autopilot: str, extra: list[str], named: str, says: str) -> None:
-    from companion.vehicle.errors import UnsignedAutopilotError
-
     key = _key(tmp_path)
     # the model holds the key too: PX4 before v1.17 ignores it; ArduPilot is started without one
     model_extra = (["--signing-key", str(key)] if autopilot == "px4" else []) + extra
