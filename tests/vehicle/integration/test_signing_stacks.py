@@ -55,3 +55,37 @@ def test_a_px4_that_signs_is_used_signed(tmp_path: Path) -> None:
         assert link.health().unsigned_rejected == 0 and link.health().bad_signature == 0
         version = link.request_message("AUTOPILOT_VERSION")
         assert version.get_signed() and version.flight_sw_version == 0x011200FF  # 1.18.0, official
+
+
+def test_forged_unsigned_heartbeats_do_not_refuse_a_vehicle_that_signs(tmp_path: Path) -> None:
+    """A stranger on the companion's port sending unsigned PX4 heartbeats and versions, beside an ArduPilot
+    that signs: the diagnosis waits long enough for the signed HEARTBEAT (1 Hz), which wins."""
+    import socket
+    import threading
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    key = _key(tmp_path)
+    with start_vehicle_model("ardupilot", extra=["--signing-key", str(key)]) as sitl:
+        stop = threading.Event()
+        forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        enc = mavlink2.MAVLink(None, 1, 1)
+
+        def forge() -> None:
+            deadline = time.monotonic() + 30.0
+            while not stop.is_set() and time.monotonic() < deadline:
+                for msg in (enc.heartbeat_encode(2, 12, 0, 0, 3),
+                            enc.autopilot_version_encode(0, 0x010F00FF, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)):
+                    forger.sendto(msg.pack(enc), ("127.0.0.1", sitl.port))
+                stop.wait(0.05)
+
+        t = threading.Thread(target=forge, daemon=True)
+        t.start()
+        try:
+            with open_link(sitl, signing_key_path=str(key)) as link:
+                assert link.autopilot is not None and link.autopilot.name == "ArduPilot"
+                assert link.health().unsigned_rejected > 0  # the forged ones: counted, not used
+        finally:
+            stop.set()
+            t.join(2.0)
+            forger.close()
