@@ -31,9 +31,10 @@ class MavlinkIO:
         sysid = vehicle.sysid
         self.enc = {COMP_AUTOPILOT: mavlink2.MAVLink(None, sysid, COMP_AUTOPILOT),
                     COMP_CAMERA: mavlink2.MAVLink(None, sysid, COMP_CAMERA)}
-        if signing_key is not None:
+        key = vehicle.firmware.signing_key(signing_key)  # None: a release without signing ignores the key
+        if key is not None:
             for link_id, enc in enumerate(self.enc.values()):
-                enc.signing.secret_key = signing_key
+                enc.signing.secret_key = key
                 enc.signing.sign_outgoing = True
                 enc.signing.link_id = link_id
                 enc.signing.timestamp = new_signing_timestamp()

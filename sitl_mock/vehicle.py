@@ -29,6 +29,7 @@ from .autopilots import make_autopilot
 from .camera_model import CameraModel
 from .config import SimConfig, VehicleConfig
 from .faults import Faults
+from .firmware import Firmware
 from .geometry import LocalTangentPlane, quat_from_euler_zyx, quat_rotate
 from .gimbal_model import GimbalModel
 from .link import Link
@@ -47,6 +48,7 @@ class Vehicle:
         self.sim = sim
         self.now = now
         self.sysid = cfg.sysid
+        self.firmware = Firmware.of(cfg.autopilot, cfg.firmware_version)  # the release: version, signing
         self.params = ParamStore(cfg.autopilot, self.sysid, cfg.params)
         self.rng = random.Random(cfg.seed if cfg.seed is not None else 1000 + cfg.instance)
         self.faults = Faults(loss_pct=cfg.loss_pct, latency_ms=cfg.latency_ms, jitter_ms=cfg.jitter_ms)

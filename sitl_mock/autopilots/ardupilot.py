@@ -42,9 +42,8 @@ GUIDED_FRAMES = (mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_OFFSET_N
 OFFSET_FRAMES = GUIDED_FRAMES[1:]
 BODY_FRAMES = (mavlink2.MAV_FRAME_BODY_NED, mavlink2.MAV_FRAME_BODY_OFFSET_NED)
 
-#: GCS_MAVLINK(_Copter)::capabilities (neither parameter encoding declared: it casts) and 4.5.7 official
+#: GCS_MAVLINK(_Copter)::capabilities (neither parameter encoding declared: it casts)
 CAPABILITIES = 0xF9EF
-SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255
 
 
 class ArduPilot(Autopilot):
@@ -297,4 +296,4 @@ class ArduPilot(Autopilot):
 
     # ---- identity -----------------------------------------------------------------------------
     def version(self) -> tuple[int, int]:
-        return CAPABILITIES, SW_VERSION
+        return CAPABILITIES, self.v.firmware.flight_sw_version

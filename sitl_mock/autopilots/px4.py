@@ -44,9 +44,8 @@ GPS_LOSS_LAND_S = 1.0
 POSITION_LOSS = ActionOptions(Action.LAND, "always")
 
 #: AUTOPILOT_VERSION.capabilities as Mavlink::send_autopilot_capabilities sets them (PARAM_ENCODE_BYTEWISE
-#: since v1.13) and flight_sw_version 1.15.0 official (major << 24 | minor << 16 | patch << 8 | type)
+#: since v1.13)
 CAPABILITIES = 0xECFF
-SW_VERSION = (1 << 24) | (15 << 16) | 255
 
 
 class PX4(Autopilot):
@@ -262,4 +261,4 @@ class PX4(Autopilot):
         return True
 
     def version(self) -> tuple[int, int]:
-        return CAPABILITIES, SW_VERSION
+        return CAPABILITIES, self.v.firmware.flight_sw_version
