@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import signal
 import sys
 from pathlib import Path
@@ -40,6 +41,27 @@ def _parse_spawn(text: str | None, n: int) -> list[tuple[float, float]]:
     if len(pts) != n:
         raise click.BadParameter(f"--spawn has {len(pts)} points for {n} instances")
     return pts
+
+
+def _per_instance(option: str, text: str | None, n: int, allow_random: bool = False) -> list[float | None]:
+    """``--ground-m`` / ``--amsl-bias-m``: one number for every vehicle, or one per vehicle ("0,4,-3");
+    ``random`` (bias only): drawn per boot from each vehicle's seed."""
+    if text is None:
+        return [0.0] * n
+    if allow_random and text.strip().lower() == "random":
+        return [None] * n
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: expected a number or one per instance, comma-separated"
+                                 + (", or random" if allow_random else ""), param_hint=option) from None
+    if not all(math.isfinite(v) for v in values):
+        raise click.BadParameter(f"{text!r}: numbers must be finite", param_hint=option)
+    if len(values) == 1:
+        return [values[0]] * n
+    if len(values) != n:
+        raise click.BadParameter(f"{len(values)} values for {n} instances", param_hint=option)
+    return list(values)
 
 
 def _read_key(path: str) -> bytes:
@@ -104,11 +126,15 @@ def _parse_params(items: tuple[str, ...], instances: int) -> list[dict[str, floa
               help="Override an autopilot parameter: NAME=VALUE (every vehicle) or I:NAME=VALUE (vehicle I, 0-based).")
 @click.option("--wind", default="0,0", show_default=True, help="Wind N,E (m/s).")
 @click.option("--position-noise", default=0.0, show_default=True, help="1-sigma noise on reported positions (m).")
+@click.option("--ground-m", default=None, help="Ground height of each vehicle's launch point above the origin's "
+              "(m): one for all or one per instance, e.g. 0,4,-3.")
+@click.option("--amsl-bias-m", default=None, help="GPS altitude bias in every reported AMSL value (m): one for all, "
+              "one per instance, or 'random' (±3 m per boot, seeded).")
 def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: float, base_port: int,
          local_port_base: int, gcs_port: int, gcs_local_port_base: int, signing_key: str | None,
          control_port: int, truth_path: str | None, truth_rate: float, loss_pct: float, latency_ms: float,
          jitter_ms: float, camera_range_zoom_only: bool, camera_proxy: bool, focal_range: str, params: tuple[str, ...],
-         wind: str, position_noise: float) -> None:
+         wind: str, position_noise: float, ground_m: str | None, amsl_bias_m: str | None) -> None:
     """The MAVLink vehicle model: N PX4- or ArduPilot-flavoured multicopters with gimbal and camera.
 
     Prints one line "READY ..." on stdout when every vehicle's sockets are bound; stops on SIGINT/SIGTERM.
@@ -122,6 +148,8 @@ def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: fl
     wn, we = (float(v) for v in wind.split(","))
     overrides = _parse_params(params, instances)
     key = _read_key(signing_key) if signing_key else None
+    grounds = _per_instance("--ground-m", ground_m, instances)
+    biases = _per_instance("--amsl-bias-m", amsl_bias_m, instances, allow_random=True)
     configs = []
     for i in range(instances):
         cam = CameraConfig(focal_min_mm=fmin, focal_max_mm=fmax, focal_length_zoom=not camera_range_zoom_only)
@@ -133,7 +161,7 @@ def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: fl
             target_port=base_port + i, local_port=local_port_base + i if local_port_base else 0,
             gcs_port=gcs_port, gcs_local_port=gcs_local_port_base + i if gcs_port and gcs_local_port_base else 0,
             camera=cam, camera_proxy=camera_proxy, params=overrides[i], wind_ne_m_s=(wn, we),
-            position_noise_m=position_noise,
+            position_noise_m=position_noise, ground_m=float(grounds[i] or 0.0), amsl_bias_m=biases[i],
             loss_pct=loss_pct, latency_ms=latency_ms, jitter_ms=jitter_ms))
     try:
         sim_cfg = SimConfig(speed=speed, control_port=control_port, truth_path=truth_path,

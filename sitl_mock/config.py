@@ -57,7 +57,12 @@ class VehicleConfig:
     autopilot: Autopilot = "px4"
     home_lat_deg: float = 47.397742  # the swarm origin (PX4 SITL's default home)
     home_lon_deg: float = 8.545594
-    home_alt_m: float = 488.0
+    home_alt_m: float = 488.0  # the swarm origin's ground, m AMSL
+    #: the ground the vehicle stands on (its launch point and home), m above the origin's ground (< 0: below)
+    ground_m: float = 0.0
+    #: GPS altitude bias of this boot (m), in every AMSL value the vehicle reports; None: drawn in
+    #: ±AMSL_BIAS_MAX_M from ``seed`` (sitl_mock/altitude.py)
+    amsl_bias_m: float | None = 0.0
     spawn_e_m: float = 0.0  # ENU about the swarm origin
     spawn_n_m: float = 0.0
     spawn_yaw_deg: float = 0.0

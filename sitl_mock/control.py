@@ -13,6 +13,8 @@ or ``{"id": 7, "ok": false, "error": "..."}``. One datagram each way. Operations
 - ``clear_faults`` (instance)
 - ``pilot_mode`` (instance, mode) -> MAV_RESULT of the takeover (a pilot's mode change)
 - ``set_param`` (instance, name, value) / ``get_param`` (instance, name)
+- ``set_home`` (instance, current | alt_amsl) -> MAV_RESULT and the home AMSL now reported: what a ground
+  station's MAV_CMD_DO_SET_HOME does (``current``: here; ``alt_amsl``: at that AMSL, the vehicle's frame)
 - ``stats`` -> tick lateness and per-vehicle message counts
 """
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import json
+import math
 import socket
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -127,6 +130,11 @@ class ControlServer(asyncio.DatagramProtocol):
             return {"name": req["name"], "value": v.params[str(req["name"])]}
         if op == "get_param":
             return {"name": req["name"], "value": v.params[str(req["name"])]}
+        if op == "set_home":  # as a ground station's MAV_CMD_DO_SET_HOME
+            alt = req.get("alt_amsl")
+            p = (1.0 if req.get("current") else 0.0, 0.0, 0.0, 0.0, math.nan, math.nan,
+                 math.nan if alt is None else float(alt))
+            return {"result": v.set_home(p), "home_amsl_reported": v.alt.reported_home_amsl_m}
         raise ValueError(f"unknown op {op!r}")
 
 
@@ -197,6 +205,10 @@ class ControlClient:
 
     def get_param(self, instance: int, name: str) -> float:
         return float(self.request("get_param", instance=instance, name=name)["value"])
+
+    def set_home(self, instance: int, current: bool = False, alt_amsl: float | None = None) -> dict[str, Any]:
+        """MAV_CMD_DO_SET_HOME as a ground station sends it: the current position, or an AMSL altitude."""
+        return self.request("set_home", instance=instance, current=current, alt_amsl=alt_amsl)
 
     def stats(self, since_tick: int = 0) -> dict[str, Any]:
         return self.request("stats", since_tick=since_tick)

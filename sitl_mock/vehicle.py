@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from . import modes as M
+from .altitude import altitude_for
 from .camera_model import CameraModel
 from .config import SimConfig, VehicleConfig
 from .faults import Faults
@@ -42,6 +43,7 @@ ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 # MAV_CMD
 CMD_NAV_RTL, CMD_NAV_LAND, CMD_NAV_TAKEOFF = 20, 21, 22
 CMD_DO_SET_MODE = 176
+CMD_DO_SET_HOME = 179
 CMD_ARM_DISARM = 400
 CMD_GET_HOME_POSITION = 410
 CMD_GET_MESSAGE_INTERVAL, CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE = 510, 511, 512
@@ -134,7 +136,9 @@ class Vehicle:
         self.camera = CameraModel(cfg.camera)
         self.origin = origin
         lat, lon, _ = origin.enu_to_geodetic(cfg.spawn_e_m, cfg.spawn_n_m, 0.0)
-        self.home = LocalTangentPlane(lat, lon, cfg.home_alt_m)
+        self.alt = altitude_for(cfg.home_alt_m, cfg.ground_m, cfg.amsl_bias_m, cfg.seed if cfg.seed is not None
+                                else 1000 + cfg.instance)  # ground, home, GPS altitude bias (altitude.py)
+        self.home = LocalTangentPlane(lat, lon, self.alt.launch_amsl_m)
         # state, local NED about the vehicle's own home (its spawn point)
         self.n = self.e = self.d = 0.0
         self.vn = self.ve = self.vd = 0.0
@@ -200,7 +204,7 @@ class Vehicle:
         self.sent: dict[int, int] = {}
         self.rx_errors = 0
         self._geo_cache_t = -1.0
-        self._geo: tuple[float, float, float] = (lat, lon, cfg.home_alt_m)
+        self._geo: tuple[float, float, float] = (lat, lon, self.alt.launch_amsl_m)
         self.handlers: dict[str, Callable[[Any, Link], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command_long,
@@ -693,6 +697,8 @@ class Vehicle:
             return ACCEPTED, lambda: self._emit(self._m_autopilot_version(), link=link)
         if cmd == CMD_GET_HOME_POSITION:
             return ACCEPTED, lambda: self._emit(self._m_home_position(), link=link)
+        if cmd == CMD_DO_SET_HOME:
+            return self.set_home(p), None
         if cmd == CMD_GIMBAL_MANAGER_CONFIGURE:
             if _i(p[6]) not in (0, 1):
                 return DENIED, None
@@ -723,6 +729,7 @@ class Vehicle:
             if self.px4 and self.behaviour == M.OFFBOARD and not self._offboard_stream_ok() and not force:
                 return refuse
             self.armed = True
+            self.alt.set_home_here(-self.d)  # both stacks put home where the vehicle arms
             self._arm_time = self.now()
             self._took_off = False
             self._landed_since = None
@@ -780,7 +787,7 @@ class Vehicle:
                 return TEMP_REJECTED
             rel = self.params["MIS_TAKEOFF_ALT"]
             if math.isfinite(param7):
-                rel = max(param7 - self.cfg.home_alt_m, self.params["MIS_TAKEOFF_ALT"])
+                rel = max(param7 - self.alt.reported_home_amsl_m, self.params["MIS_TAKEOFF_ALT"])
             self.set_mode("AUTO.TAKEOFF")
             self._takeoff_alt = rel
             self._hold = (self.n, self.e, -rel)
@@ -1086,7 +1093,7 @@ class Vehicle:
         vel = int(math.hypot(self.vn, self.ve) * 100)
         cog = int((math.degrees(math.atan2(self.ve, self.vn)) % 360.0) * 100) if vel > 10 else 65535
         return mavlink2.MAVLink_gps_raw_int_message(int(self.now() * 1e6), 3, int(lat * 1e7), int(lon * 1e7),
-                                                    int(alt * 1000), 80, 120, vel, cog, 14)
+                                                    int(self.alt.reported_amsl_m(alt) * 1000), 80, 120, vel, cog, 14)
 
     def _m_attitude(self) -> Any:
         r, p, y = self.attitude()
@@ -1105,8 +1112,9 @@ class Vehicle:
             lon += self._noise() / (111_320.0 * math.cos(math.radians(lat)))
         hdg = int((math.degrees(self.yaw) % 360.0) * 100) % 36000
         return mavlink2.MAVLink_global_position_int_message(
-            self._ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-            round(-self.d * 1000), int(self.vn * 100), int(self.ve * 100), int(self.vd * 100), hdg)
+            self._ms(), round(lat * 1e7), round(lon * 1e7), round(self.alt.reported_amsl_m(alt) * 1000),
+            round(self.alt.relative_alt_m(-self.d) * 1000), int(self.vn * 100), int(self.ve * 100),
+            int(self.vd * 100), hdg)
 
     def _m_position_target(self) -> Any:
         sp = self.setpoint
@@ -1134,9 +1142,18 @@ class Vehicle:
     def _m_home_position(self) -> Any:
         lat, lon = self.home.lat0, self.home.lon0
         return mavlink2.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7),
-                                                      int(self.cfg.home_alt_m * 1000), 0.0, 0.0, 0.0,
+                                                      round(self.alt.reported_home_amsl_m * 1000), 0.0, 0.0, 0.0,
                                                       [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                                       int(self.now() * 1e6))
+
+    def set_home(self, p: tuple[float, ...]) -> int:
+        """MAV_CMD_DO_SET_HOME (altitude.py); ArduPilot sends HOME_POSITION on every change (AP_AHRS::set_home),
+        PX4 at the stream's rate."""
+        if not self.alt.do_set_home(p, -self.d):
+            return DENIED
+        if not self.px4:
+            self._emit(self._m_home_position())
+        return ACCEPTED
 
     def _landed_state(self) -> int:
         if not self.armed or (self.landed and self.behaviour != M.TAKEOFF):
@@ -1216,13 +1233,13 @@ class Vehicle:
         return self.gimbal.q_earth(self.yaw)
 
     def image_centre(self) -> tuple[float, float, float] | None:
-        """Ground point (flat ground at home altitude) on the optical axis: (lat, lon, alt) or None."""
+        """Ground point (flat ground at the swarm origin's level) on the optical axis: (lat, lon, alt) or None."""
         d = quat_rotate(self.camera_q_earth(), (1.0, 0.0, 0.0))
-        height = -self.d
+        height = self.alt.above_origin_m(-self.d)
         if d[2] <= 1e-6 or height <= 0.0:
             return None
         t = height / d[2]
-        return self.home.enu_to_geodetic(self.e + t * d[1], self.n + t * d[0], 0.0)
+        return self.home.enu_to_geodetic(self.e + t * d[1], self.n + t * d[0], -self.alt.ground_m)
 
     def _m_camera_fov(self, dev: int = 0) -> Any:
         lat, lon, alt = self.geodetic()
@@ -1251,8 +1268,9 @@ class Vehicle:
         cfg = self.cfg
         return {
             "instance": cfg.instance, "sysid": self.sysid, "autopilot": cfg.autopilot, "t": self.now(),
-            "lat": lat, "lon": lon, "alt_amsl": alt, "relative_alt": -self.d,
-            "x": cfg.spawn_e_m + self.e, "y": cfg.spawn_n_m + self.n, "z": -self.d,
+            "lat": lat, "lon": lon, "alt_amsl": alt, "relative_alt": self.alt.relative_alt_m(-self.d),
+            "x": cfg.spawn_e_m + self.e, "y": cfg.spawn_n_m + self.n, "z": self.alt.above_origin_m(-self.d),
+            "ground_m": self.alt.ground_m, "amsl_bias_m": self.alt.bias_m, "home_amsl": self.alt.home_amsl_m,
             "local_ned": [self.n, self.e, self.d],
             "vx": self.ve, "vy": self.vn, "vz": -self.vd, "velocity_ned": [self.vn, self.ve, self.vd],
             "heading_deg": math.degrees(self.yaw) % 360.0, "yaw_rad": self.yaw, "yaw_rate_rad_s": self.yaw_rate,
