@@ -59,12 +59,19 @@ EXIT_NO_DRONE_FLEW = 3
               help="Fault (test-only): every companion drops this percentage of its outgoing mesh states/status.")
 @click.option("--mesh-latency-ms", type=click.FloatRange(0.0, 5000.0), default=0.0,
               help="Fault (test-only): ... and delivers the others this late (simulated ms).")
+@click.option("--ground-m", default=None, metavar="G[,G...]",
+              help="Each drone's launch ground above the origin's (m): one for all or one per drone, e.g. 0,4,-3.")
+@click.option("--amsl-bias-m", default=None, metavar="B[,B...]|random",
+              help="The vehicles' GPS altitude bias (m): one for all, one per drone, or random (±3 m, seeded).")
+@click.option("--home-amsl", type=click.Choice(["vehicle", "surveyed"]), default="vehicle", show_default=True,
+              help="Companions take home AMSL from HOME_POSITION, or from vehicle.home_amsl_m set to each launch "
+                   "point's true ground (what makes z exact under a GPS bias).")
 def sim_command(
     scenario: str, kinematic: bool, as_json: bool, plot_dir: Path | None, duration_s: float,
     rate_hz: float | None, no_stop: bool, autopilot: str, speed: float, mesh_listen: str, base_port: int,
     local_port_base: int, gcs_port: int, control_port: int, sitl_params: tuple[str, ...], run_dir: Path | None,
     change_density: Path | None, change_at_s: float, mavlink_loss_pct: float, mesh_loss_pct: float,
-    mesh_latency_ms: float,
+    mesh_latency_ms: float, ground_m: str | None, amsl_bias_m: str | None, home_amsl: str,
 ) -> None:
     """Simulate SCENARIO (a file or a shipped name such as paper-case-2) until its target coverage or the
     time limit, and report coverage over time, separations and final states."""
@@ -79,7 +86,7 @@ def sim_command(
         gcs_port=gcs_port, control_port=control_port, mesh_listen=mesh_listen, rate_hz=rate_hz,
         stop_at_target=not no_stop, sitl_params=sitl_params, change_density=change_density,
         change_at_s=change_at_s, mavlink_loss_pct=mavlink_loss_pct, mesh_loss_pct=mesh_loss_pct,
-        mesh_latency_ms=mesh_latency_ms,
+        mesh_latency_ms=mesh_latency_ms, ground_m=ground_m, amsl_bias_m=amsl_bias_m, home_amsl=home_amsl,
     )
     _full(options, as_json, plot_dir)
 

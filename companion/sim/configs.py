@@ -55,6 +55,29 @@ LARGE_SWARM_STATE_RATE_HZ = 5.0
 LARGE_SWARM_BATCH_HZ = 10.0
 
 
+def per_drone_values(option: str, text: str | None, n: int, allow_random: bool = False) -> list[float] | None:
+    """``--ground-m`` / ``--amsl-bias-m``: one number for every drone or one per drone in the scenario's order
+    ("0,4,-3"); ``random`` (bias only) gives None: the vehicle model draws each. Raises InputError."""
+    from companion.coverage.errors import InputError
+
+    if text is None:
+        return [0.0] * n
+    if allow_random and text.strip().lower() == "random":
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(option, text, "expected a number, or one per drone, comma-separated"
+                         + (", or random" if allow_random else "")) from None
+    if not all(math.isfinite(v) for v in values):
+        raise InputError(option, text, "numbers must be finite")
+    if len(values) == 1:
+        values *= n
+    if len(values) != n:
+        raise InputError(option, text, f"{len(values)} values for {n} drones")
+    return values
+
+
 def large_swarm(scenario: Scenario) -> bool:
     return len(scenario.drones) > LARGE_SWARM
 
@@ -62,8 +85,10 @@ def large_swarm(scenario: Scenario) -> bool:
 def companion_config(
     scenario: Scenario, drone: DroneSpec, *, connection: str, mesh_endpoint: str, swarm: str,
     operator_pub: Path, record_path: Path, time_scale: float, rate_hz: float | None, rank: int,
+    home_amsl_m: float | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """The companion configuration of one scenario drone (a dict of TOML tables)."""
+    """The companion configuration of one scenario drone (a dict of TOML tables); ``home_amsl_m``: its
+    launch point's surveyed ground (``vehicle.home_amsl_m``; None: HOME_POSITION's)."""
     lim = drone.limits
     origin = scenario.origin or DEFAULT_ORIGIN
     fence = default_geofence(scenario.region, lim.geofence_margin_m)
@@ -71,7 +96,8 @@ def companion_config(
         "drone": {"id": drone.id, "free": sorted(drone.free),
                   "keep_footprints_inside": scenario.objective.keep_footprints_inside},
         "origin": {"lat_deg": origin[0], "lon_deg": origin[1], "alt_m": origin[2]},
-        "vehicle": {"connection": connection, "target_system": None, "connect_timeout_s": 30.0},
+        "vehicle": {"connection": connection, "target_system": None, "connect_timeout_s": 30.0,
+                    "home_amsl_m": home_amsl_m},
         "mesh": {"swarm": swarm, "mode": "client", "connect": [mesh_endpoint], "lease_ms": 2000,
                  "operator_public_key": str(operator_pub),
                  "state_rate_hz": LARGE_SWARM_STATE_RATE_HZ if large_swarm(scenario) else None,

@@ -38,6 +38,7 @@ from companion.sim.configs import (
     LARGE_SWARM_BATCH_HZ,
     companion_config,
     large_swarm,
+    per_drone_values,
     write_companion_config,
 )
 from companion.sim.monitor import MONITOR_TRUTH_FIELDS, Monitor
@@ -81,6 +82,13 @@ class SwarmOptions:
     mavlink_loss_pct: float = 0.0  # every vehicle's MAVLink links drop this share of datagrams, each way
     mesh_loss_pct: float = 0.0  # every companion drops this share of its outgoing states and status (test-only)
     mesh_latency_ms: float = 0.0  # ... and delivers the rest this late (simulated ms)
+    #: each drone's launch ground above the origin's (m; one number or one per drone, "0,4,-3"; None: all 0)
+    ground_m: str | None = None
+    #: the vehicles' GPS altitude bias (m; as ground_m, or "random": ±3 m per vehicle; None: none)
+    amsl_bias_m: str | None = None
+    #: where the companions take home AMSL from: "vehicle" (HOME_POSITION) or "surveyed" (each launch point's
+    #: true ground AMSL written into vehicle.home_amsl_m, as a surveyed site would give it)
+    home_amsl: str = "vehicle"
 
 
 @dataclass
@@ -146,6 +154,11 @@ class Swarm:
         #: each drone's vehicle-model instance (its rank in the scenario; also its ports' offset)
         self.ranks = {d.id: k for k, d in enumerate(self.scenario.drones)}
         self.sitl_params = [self._instance_param(p) for p in options.sitl_params]
+        n = len(self.scenario.drones)
+        self.grounds = per_drone_values("--ground-m", options.ground_m, n) or [0.0] * n
+        per_drone_values("--amsl-bias-m", options.amsl_bias_m, n, allow_random=True)  # checked here, used by sitl
+        if options.home_amsl not in ("vehicle", "surveyed"):
+            raise InputError("--home-amsl", options.home_amsl, "expected vehicle or surveyed")
         self.children: list[Child] = []
         self.stop_event = threading.Event()
         self.drones = {d.id: DroneLive(d.id) for d in self.scenario.drones}
@@ -185,6 +198,10 @@ class Swarm:
             argv += ["--param", p]
         if o.mavlink_loss_pct > 0:
             argv += ["--loss", f"{o.mavlink_loss_pct:g}"]
+        if any(self.grounds):
+            argv += ["--ground-m", ",".join(f"{g:g}" for g in self.grounds)]
+        if o.amsl_bias_m is not None:
+            argv += ["--amsl-bias-m", o.amsl_bias_m]
         # last: if this process dies, the vehicle model outlives the companions (they leave it holding)
         child = Child("sitl_mock", argv, o.run_dir / "logs" / "sitl.log", self._env(), stdout_pipe=True, last=True)
         self.children.append(child)
@@ -214,11 +231,13 @@ class Swarm:
 
     def _start_companions(self, operator_pub: Path) -> None:
         o, sc = self.o, self.scenario
+        origin_amsl_m = (sc.origin or DEFAULT_ORIGIN)[2]
         for rank, d in enumerate(sc.drones):
             doc = companion_config(
                 sc, d, connection=f"udpin://127.0.0.1:{o.base_port + rank}", mesh_endpoint=o.mesh_listen,
                 swarm=SWARM, operator_pub=operator_pub, record_path=o.run_dir / "records" / f"drone-{d.id}.jsonl",
                 time_scale=o.speed, rate_hz=o.rate_hz, rank=rank,
+                home_amsl_m=origin_amsl_m + self.grounds[rank] if o.home_amsl == "surveyed" else None,
             )
             if o.mesh_loss_pct > 0 or o.mesh_latency_ms > 0:
                 doc["sim"].update(mesh_loss_pct=o.mesh_loss_pct, mesh_latency_ms=o.mesh_latency_ms)

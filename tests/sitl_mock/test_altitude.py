@@ -46,7 +46,7 @@ def test_drawn_bias_is_seeded_and_within_three_metres() -> None:
 
 
 def test_px4_takeoff_altitude_is_amsl_in_the_vehicles_own_biased_frame() -> None:
-    v, clock = _vehicle(ground_m=-3.0, amsl_bias_m=2.0)
+    v, _ = _vehicle(ground_m=-3.0, amsl_bias_m=2.0)
     v.armed, v.landed = True, True
     home = v._m_home_position().altitude / 1000.0
     assert v._cmd_takeoff(home + 20.0) == 0
