@@ -51,6 +51,11 @@ SETPOINT_LOSS_PARAMS = ("COM_OF_LOSS_T", "GUID_TIMEOUT")
 EXIT_REFUSED = 3
 #: read-back problems that mean the autopilot's data is not reaching us (an outage of the link)
 OUTAGE = ("autopilot link lost", "telemetry stale", "no position")
+#: a take-off must climb at least this far above the drone's own home (m)
+MIN_TAKEOFF_ABOVE_HOME_M = 2.0
+#: why ``start`` is refused before the drone has a home altitude (its z is unknown until then)
+NO_HOME = ("no home altitude: waiting for the autopilot's HOME_POSITION (or set vehicle.home_amsl_m); "
+           "z is unknown until then")
 #: a switch to the autopilot's hold mode this soon (simulated s) after an outage is its own offboard-loss
 #: failsafe (our setpoints could not arrive), not a pilot: control is taken back once the link is fresh
 FAILSAFE_GRACE_S = 3.0
@@ -133,9 +138,10 @@ class CompanionApp:
         link_cfg = LinkConfig(
             connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
             setpoint_rate_hz=v.setpoint_rate_hz * k, time_scale=k, signing_key_path=v.signing_key,
-            heartbeat_timeout_s=max(1.0, 3.0 / k),
+            heartbeat_timeout_s=max(1.0, 3.0 / k), home_amsl_m=v.home_amsl_m,
         )
         self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
+        self.link.on_home_changed.append(lambda change: self._from_thread(self._on_home_changed, change))
         self.link.set_tick_period(1.0 / (c.gains.rate_hz * k))  # the receiver reads just before each tick
         setpoint_loss_s: float | None = None
         if v.check_failsafe:
@@ -184,6 +190,12 @@ class CompanionApp:
         self.core = ControlCore(c, spec or CameraSpec(), frozenset(drivable), limits)
         log.info("vehicle ready: %s, drivable %s", self.link.autopilot.name, sorted(drivable),
                  extra={"event": "vehicle"})
+        st = self.link.state()
+        if st.home_known:
+            log.info("home %.2f m AMSL (%s), %.2f m above the origin's ground", st.home_amsl_m, st.home_source,
+                     (st.home_amsl_m or 0.0) - c.origin[2], extra={"event": "home"})
+        else:
+            log.warning("%s", NO_HOME, extra={"event": "no_home"})
 
     def _open_mesh(self) -> None:
         from mesh import AsyncioSink, DroneMeshNode, MeshConfig
@@ -509,10 +521,23 @@ class CompanionApp:
 
     def _on_command(self, cmd: Any) -> None:
         ok, why = accept(self.state, cmd.action, self._busy)
+        if ok and cmd.action == "start" and not self._home_known():
+            ok, why = False, NO_HOME
         self.node.ack(cmd, accepted=ok, detail=why)
         self._event("command", f"{cmd.action}: {'accepted' if ok else 'refused'} ({why})")
         if ok and not (cmd.action == "start" and why.startswith("already")):
             self._actions.put_nowait((cmd.action, None))
+
+    def _on_home_changed(self, change: Any) -> None:
+        """HOME_POSITION's altitude moved (on the loop): z follows it (companion.vehicle.home). The link has
+        logged it (a warning for an in-flight move beyond HOME_CHANGE_WARN_M); the flight record gets it."""
+        detail = change.text(self.link.state().home_source or "?")
+        if self.record is not None:
+            self.record.write("event", t=self.t(), event="home_changed", detail=detail,
+                              in_flight=bool(change.in_flight), delta_m=round(float(change.delta_m), 3))
+
+    def _home_known(self) -> bool:
+        return bool(self.link is not None and self.link.state().home_known)
 
     def _on_takeover(self, mode: str) -> None:
         recent_outage = self._last_outage_t is not None and self.clock.now() - self._last_outage_t <= FAILSAFE_GRACE_S
@@ -563,12 +588,20 @@ class CompanionApp:
         link = self.link
         if action == "start":
             st = link.state()
-            if not st.in_air or (st.z_m is not None and st.z_m < 1.0):
+            if st.z_m is None or st.relative_alt_m is None:
+                raise RuntimeError(NO_HOME)
+            if not st.in_air or st.relative_alt_m < 1.0:
                 alt = self.config.flight.takeoff_altitude_m
                 if alt is None:
                     raise RuntimeError("on the ground and no flight.takeoff_altitude_m configured")
-                self._set_state(FlightState.TAKING_OFF, f"to {alt:g} m")
-                await asyncio.to_thread(link.takeoff, alt, 120.0)
+                home_z = st.z_m - st.relative_alt_m  # the home's height above the origin's ground
+                above_home = alt - home_z  # the autopilot climbs above its own home
+                if above_home < MIN_TAKEOFF_ABOVE_HOME_M:
+                    raise RuntimeError(f"flight.takeoff_altitude_m {alt:g} m is {above_home:.1f} m above this "
+                                       f"drone's home ({home_z:.1f} m above the origin's ground): at least "
+                                       f"{MIN_TAKEOFF_ABOVE_HOME_M:g} m needed")
+                self._set_state(FlightState.TAKING_OFF, f"to {alt:g} m ({above_home:.1f} m above home)")
+                await asyncio.to_thread(link.takeoff, above_home, 120.0)
             else:
                 await asyncio.to_thread(link.take_control, True)
             await self._take_gimbal()
@@ -602,8 +635,10 @@ class CompanionApp:
             if action == "rtl":  # the autopilot climbs to its RTL altitude if lower: stagger above it
                 name, to_m = getattr(link.autopilot, "rtl_altitude_param", ("", 1.0))
                 rtl_alt = (await asyncio.to_thread(link.read_params, [name])).get(name) if name else None
-                if rtl_alt is not None:
-                    target = max(target, rtl_alt * to_m + f.stagger_step_m * rank)
+                st = link.state()
+                if rtl_alt is not None and st.z_m is not None and st.relative_alt_m is not None:
+                    home_z = st.z_m - st.relative_alt_m  # RTL altitudes count from the drone's own home
+                    target = max(target, home_z + rtl_alt * to_m + f.stagger_step_m * rank)
             lo, hi = self.config.limits.altitude_m
             if not lo <= target <= hi:
                 log.warning("stagger altitude %.1f m outside the altitude band: clamped", target)
@@ -681,7 +716,7 @@ class CompanionApp:
         gov = self.loop_runner.governor
         running = self.core.operator_map if self.core is not None else None
         self.node.publish_status(
-            status_mode(self.state, self.paused_reason is not None), cost_share=self._cost_share,
+            status_mode(self.state, self.paused_reason is not None, self._home_known()), cost_share=self._cost_share,
             gradient_norm=self._grad_norm, config_version=None if running is None else running.version,
             link={"mavlink_age_s": (h.heartbeat_age_s or 0.0) * k, "connected": float(h.connected),
                   "setpoint_gap_s": link.streamer.max_gap_s * k, "tick_rate_hz": stats.rate_hz(),

@@ -55,11 +55,15 @@ class VehicleSettings:
     stale_telemetry_s: float = 1.0
     gimbal_component: int = 1
     camera_component: int = 100
+    #: the home's altitude (m AMSL, the launch point's surveyed ground) where the vehicle's GPS altitude is
+    #: not trusted: z uses it instead of HOME_POSITION.altitude (companion.vehicle.home)
+    home_amsl_m: float | None = None
 
 
 @dataclass(frozen=True)
 class FlightSettings:
-    """Take-off and the staggered hand-over for land and RTL (altitudes in metres above home)."""
+    """Take-off and the staggered hand-over for land and RTL (altitudes in the swarm frame: metres above the
+    origin's ground, as the altitude band)."""
 
     takeoff_altitude_m: float | None = None  # None: do not take off (start only when already airborne)
     stagger_base_m: float = 20.0  # land/RTL: first go to stagger_base_m + rank * stagger_step_m
@@ -165,8 +169,10 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
 
     of = top.sub("origin", optional=False)
     assert of is not None
+    if not of.has("alt_m"):  # z is measured from it: a default would put every drone's z at its AMSL
+        raise of.fail("alt_m", "is required: the swarm origin's ground altitude, m AMSL (z is the height above it)")
     origin = (of.number("lat_deg", minimum=-90, maximum=90), of.number("lon_deg", minimum=-180, maximum=180),
-              of.number("alt_m", 0.0, minimum=-1000, maximum=10000))
+              of.number("alt_m", minimum=-1000, maximum=10000))
     of.done()
 
     vf = top.sub("vehicle", optional=False)
@@ -190,6 +196,7 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         stale_telemetry_s=vf.number("stale_telemetry_s", 1.0, positive=True, maximum=10.0),
         gimbal_component=vf.integer("gimbal_component", 1, minimum=1),
         camera_component=vf.integer("camera_component", 100, minimum=1),
+        home_amsl_m=vf.number("home_amsl_m", None, minimum=-1000, maximum=10000),
     )
     vf.done()
 

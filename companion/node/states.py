@@ -51,8 +51,11 @@ def accept(state: FlightState, action: str, busy: bool) -> tuple[bool, str]:
     return True, "staggered " + ("landing" if action == "land" else "return to launch")
 
 
-def status_mode(state: FlightState, paused: bool) -> str:
-    """The ``mode`` string published in DroneStatus (docs/mesh.md)."""
+def status_mode(state: FlightState, paused: bool, home_known: bool = True) -> str:
+    """The ``mode`` string published in DroneStatus (docs/mesh.md); ``no_home``: ready, but without a home
+    altitude its z is unknown and ``start`` is refused."""
+    if state is FlightState.READY and not home_known:
+        return "no_home"
     if state is FlightState.COVERING:
         return "paused" if paused else "coverage"
     return {

@@ -166,8 +166,12 @@ def _command_judged_by_state(
 
 
 def _wait_altitude(link: ControlLink, altitude_m: float, timeout_s: float) -> None:
-    if link.wait_state(lambda s: s.z_m is not None and s.z_m >= altitude_m - 0.5, timeout_s) is None:
-        raise ControlError(f"take-off did not reach {altitude_m:g} m within {timeout_s:g} s")
+    """Until ``altitude_m`` above home (relative_alt) is reached."""
+    def reached(s: VehicleState) -> bool:
+        return s.relative_alt_m is not None and s.relative_alt_m >= altitude_m - 0.5
+
+    if link.wait_state(reached, timeout_s) is None:
+        raise ControlError(f"take-off did not reach {altitude_m:g} m above home within {timeout_s:g} s")
 
 
 #: PX4: a refused switch to OFFBOARD (TEMPORARILY_REJECTED) is asked again this many times
@@ -261,11 +265,15 @@ class Px4Autopilot(Autopilot):
         st = link.state()
         if st.lat_deg is None:
             raise ControlError("PX4 take-off needs a position (no GLOBAL_POSITION_INT yet)")
-        home_amsl_m = getattr(link, "home_amsl_m", None)
-        if home_amsl_m is None:
-            raise ControlError("PX4 take-off needs the home altitude (AMSL)")
+        if not st.home_known:
+            raise ControlError("PX4 take-off needs a home (no HOME_POSITION yet)")
         if not st.armed:
             self.arm(link)
+        # param7 is AMSL in the vehicle's own frame (GPS bias and all): its home there is alt − relative_alt,
+        # taken from the newest position, after the arming reset of home
+        st = link.state()
+        assert st.amsl_m is not None and st.relative_alt_m is not None
+        home_amsl_m = st.amsl_m - st.relative_alt_m
         link.expect_mode_change()
         _command_judged_by_state(link, MAV_CMD_NAV_TAKEOFF,
                                  (-1, 0, 0, math.nan, math.nan, math.nan, home_amsl_m + altitude_m),

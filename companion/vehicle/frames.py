@@ -2,8 +2,9 @@
 "Frames and units").
 
 Horizontal position comes from GLOBAL_POSITION_INT latitude/longitude converted about the origin with
-pymap3d (WGS-84); z is GLOBAL_POSITION_INT.relative_alt (height above home, ground assumed flat). AMSL
-altitude is never used for z. Velocities: MAVLink NED -> ENU is (v_E, v_N, −v_D).
+pymap3d (WGS-84); z is the height above the origin's ground, relative_alt + (home AMSL − origin AMSL)
+(``companion.vehicle.home``; ground assumed flat at the origin's level). Velocities: MAVLink NED -> ENU is
+(v_E, v_N, −v_D).
 """
 
 from __future__ import annotations
@@ -28,11 +29,17 @@ class GeodeticOrigin:
         if not math.isfinite(self.alt_m):
             raise ValueError("origin altitude must be finite")
 
-    def to_enu(self, lat_deg: float, lon_deg: float, relative_alt_m: float) -> tuple[float, float, float]:
-        """(x east, y north, z up) in metres; z is the given height above home, not an ENU z."""
-        # Evaluate at the origin's altitude: ground is flat at home altitude, z comes from relative_alt.
+    def horizontal(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """(x east, y north) in metres of a latitude/longitude."""
+        # Evaluated at the origin's altitude: ground is flat at the origin's level, z comes from elsewhere.
         e, n, _u = pymap3d.geodetic2enu(lat_deg, lon_deg, self.alt_m, self.lat_deg, self.lon_deg, self.alt_m)
-        return float(e), float(n), float(relative_alt_m)
+        return float(e), float(n)
+
+    def to_enu(self, lat_deg: float, lon_deg: float, z_m: float) -> tuple[float, float, float]:
+        """(x east, y north, z up) in metres; z is the given height above the origin's ground (the swarm z,
+        ``companion.vehicle.home.swarm_z``), not an ENU z."""
+        e, n = self.horizontal(lat_deg, lon_deg)
+        return e, n, float(z_m)
 
     def to_geodetic(self, x_m: float, y_m: float) -> tuple[float, float]:
         """(lat_deg, lon_deg) of a swarm-frame ground point."""

@@ -60,6 +60,7 @@ from companion.vehicle.connection import ConnectionSpec, parse_connection_string
 from companion.vehicle.errors import CommandError, ControlError, VehicleLinkError
 from companion.vehicle.failsafe import FailsafeReport
 from companion.vehicle.frames import GeodeticOrigin
+from companion.vehicle.home import SOURCE_CONFIGURED, HomeChange
 from companion.vehicle.params import (
     ParamEncoding,
     ParamEncodingError,
@@ -70,7 +71,14 @@ from companion.vehicle.params import (
 from companion.vehicle.receiver import Receiver
 from companion.vehicle.setpoints import SetpointStreamer
 from companion.vehicle.signing import TimestampStore, load_signing_key
-from companion.vehicle.state import LinkHealth, LossMeter, RateMeter, StateTracker, VehicleState
+from companion.vehicle.state import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    LinkHealth,
+    LossMeter,
+    RateMeter,
+    StateTracker,
+    VehicleState,
+)
 from companion.vehicle.transport import Transport, open_transport
 
 log = logging.getLogger(__name__)
@@ -128,6 +136,9 @@ class LinkConfig:
     drop_messages: tuple[str, ...] = ("LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED")
     command_tries: int = 4
     command_retry_s: float = 0.5
+    #: the home's altitude (m AMSL) where the vehicle's GPS altitude is not trusted: z uses it instead of
+    #: HOME_POSITION.altitude (companion.vehicle.home)
+    home_amsl_m: float | None = None
 
 
 class VehicleLink:
@@ -144,9 +155,11 @@ class VehicleLink:
         )
         self.streamer = SetpointStreamer(self._send_position_target, config.setpoint_rate_hz,
                                          time_scale=config.time_scale)
-        self.home_amsl_m: float | None = None
         self.takeover: str | None = None  # mode the vehicle was switched to by someone else
         self.on_control_lost: list[Callable[[str], None]] = []
+        #: called on the receiver thread when HOME_POSITION's altitude moves (keep it short)
+        self.on_home_changed: list[Callable[[HomeChange], None]] = []
+        self._armed = False
         self._transport: Transport | None = None
         self._mav: Any = None  # pymavlink's MAVLink codec: encodes our sends, decodes on the receiver
         self._mavlink: Any = None  # the generated dialect module (message ids by name)
@@ -154,7 +167,7 @@ class VehicleLink:
         self._jobs: concurrent.futures.ThreadPoolExecutor | None = None
         self._send_lock = threading.Lock()
         self._state_lock = threading.Lock()
-        self._tracker = StateTracker(config.origin)
+        self._tracker = StateTracker(config.origin, home_amsl_m=config.home_amsl_m)
         self._rates = RateMeter()
         self._loss = LossMeter()
         self._stop = threading.Event()
@@ -218,6 +231,7 @@ class VehicleLink:
             self._start_thread(self._heartbeat_loop, "mavlink-heartbeat")
         if request_streams:
             self.request_streams()
+            self.request_home()
         return self
 
     def close(self) -> None:
@@ -450,6 +464,17 @@ class VehicleLink:
                 self.set_message_interval(name, hz)
             except (VehicleLinkError, AttributeError) as exc:  # CommandError, or the link closed meanwhile
                 log.warning("stream %s at %g Hz not set: %s", name, hz, exc)
+
+    def request_home(self, timeout_s: float = 2.0) -> bool:
+        """Ask for HOME_POSITION now (MAV_CMD_REQUEST_MESSAGE 242): z needs a home altitude, and ArduPilot
+        streams HOME_POSITION in no default group. False, logged, when none came (no home yet: PX4 has none
+        without a position fix; it is streamed once there is one)."""
+        try:
+            self.request_message("HOME_POSITION", timeout_s=timeout_s)
+            return True
+        except (VehicleLinkError, AttributeError) as exc:  # CommandError, or the link closed meanwhile
+            log.warning("no HOME_POSITION yet (%s): the drone will not fly until it has a home altitude", exc)
+            return False
 
     def param_encoding(self, timeout_s: float = 1.0) -> ParamEncoding:
         """How this autopilot puts integers in PARAM_VALUE (``companion.vehicle.params``), found once.
@@ -763,13 +788,15 @@ class VehicleLink:
             if mtype == "GLOBAL_POSITION_INT" and rx_realtime_s is not None:
                 received_s = rx_stamps.to_monotonic(rx_realtime_s)
             with self._state_lock:
-                self._tracker.update(msg, received_s)
+                change = self._tracker.update(msg, received_s)
+            if change is not None:
+                self._home_changed(change)
         if mtype == "HEARTBEAT" and from_autopilot:
+            self._watch_arming(bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
             self._watch_mode()
             if not self._connected:  # the heartbeat that ends a loss: counted now, as health() sees it
                 self._check_connection()
         elif mtype == "GLOBAL_POSITION_INT":
-            self.home_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
             self.position_updates += 1
             watcher = self._position_watcher
             if watcher is not None and from_autopilot:
@@ -786,6 +813,30 @@ class VehicleLink:
                     cb(msg)
                 except Exception:
                     log.exception("subscriber failed on %s", mtype)
+
+    def _watch_arming(self, armed: bool) -> None:
+        """On arming both stacks move home to where the vehicle stands: ask for the new HOME_POSITION at once
+        rather than wait for the stream (up to 2 s on PX4's Onboard link)."""
+        if armed and not self._armed:
+            self._run_job(self._request_home_after_arming)
+        self._armed = armed
+
+    def _request_home_after_arming(self) -> None:
+        self.request_home(timeout_s=1.0)
+
+    def _home_changed(self, change: HomeChange) -> None:
+        source = self._tracker.home.source or "?"
+        if change.warn:
+            log.warning("%s", change.text(source) + (" (the configured home moved with it)"
+                                                     if source == SOURCE_CONFIGURED else ""),
+                        extra={"event": "home_changed"})
+        else:
+            log.info("%s", change.text(source))
+        for cb in list(self.on_home_changed):
+            try:
+                cb(change)
+            except Exception:
+                log.exception("on_home_changed callback failed")
 
     def _detect(self, hb: Any) -> None:
         try:

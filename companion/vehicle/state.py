@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from companion.vehicle.frames import GeodeticOrigin, ned_to_enu, wrap_pi
+from companion.vehicle.home import HomeAltitude, HomeChange
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
@@ -32,6 +33,7 @@ STATE_MESSAGES: frozenset[str] = frozenset(
         "BATTERY_STATUS",
         "GPS_RAW_INT",
         "LOCAL_POSITION_NED",
+        "HOME_POSITION",
     }
 )
 
@@ -43,7 +45,14 @@ class VehicleState:
     time_s: float  # time.monotonic() of the newest message in the snapshot
     x_m: float | None = None
     y_m: float | None = None
-    z_m: float | None = None  # height above home (GLOBAL_POSITION_INT.relative_alt)
+    #: height above the swarm origin's ground: relative_alt + (home AMSL − origin AMSL); None until a home
+    #: altitude is known (companion.vehicle.home)
+    z_m: float | None = None
+    relative_alt_m: float | None = None  # GLOBAL_POSITION_INT.relative_alt: height above the drone's own home
+    amsl_m: float | None = None  # GLOBAL_POSITION_INT.alt (the vehicle's AMSL estimate, GPS bias and all)
+    home_amsl_m: float | None = None  # the home AMSL z uses (HOME_POSITION's or the configured one)
+    home_source: str | None = None  # "HOME_POSITION", "configured", or None: no home altitude yet
+    vehicle_home_amsl_m: float | None = None  # the last HOME_POSITION.altitude (the vehicle's own frame)
     lat_deg: float | None = None
     lon_deg: float | None = None
     vx_m_s: float | None = None  # east
@@ -72,6 +81,11 @@ class VehicleState:
     def has_position(self) -> bool:
         """True once a GLOBAL_POSITION_INT was converted."""
         return self.x_m is not None
+
+    @property
+    def home_known(self) -> bool:
+        """A home altitude is known, so z is (the companion must not fly before)."""
+        return self.home_source is not None
 
     @property
     def in_air(self) -> bool:
@@ -151,7 +165,8 @@ class RateMeter:
 class StateTracker:
     """Folds MAVLink messages from the target autopilot into a ``VehicleState``.
 
-    ``mode_namer(custom_mode, base_mode) -> str`` comes from the autopilot class.
+    ``mode_namer(custom_mode, base_mode) -> str`` comes from the autopilot class; ``home_amsl_m`` is a
+    configured home altitude (``HomeAltitude``).
     """
 
     def __init__(
@@ -159,8 +174,10 @@ class StateTracker:
         origin: GeodeticOrigin,
         mode_namer: Callable[[int, int], str] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        home_amsl_m: float | None = None,
     ) -> None:
         self.origin = origin
+        self.home = HomeAltitude(origin.alt_m, home_amsl_m)
         self.mode_namer = mode_namer or (lambda custom, base: f"CUSTOM_{custom}")
         self._clock = clock
         self._v: dict[str, Any] = {"time_s": clock()}
@@ -170,20 +187,24 @@ class StateTracker:
         """The current state as a frozen value."""
         return VehicleState(**self._v)
 
-    def update(self, msg: Any, received_s: float | None = None) -> None:
+    def update(self, msg: Any, received_s: float | None = None) -> HomeChange | None:
         """Fold one decoded pymavlink message in (unknown types are ignored); ``received_s`` is when it
-        reached the socket (``time.monotonic()``), if known."""
+        reached the socket (``time.monotonic()``), if known. Returns the home's change a HOME_POSITION made."""
         t = msg.get_type()
         now = self._clock()
         v = self._v
+        change = None
         if t == "GLOBAL_POSITION_INT":
             lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
-            x, y, z = self.origin.to_enu(lat, lon, msg.relative_alt * 1e-3)
+            x, y = self.origin.horizontal(lat, lon)
+            rel = msg.relative_alt * 1e-3
             ve, vn, vu = ned_to_enu(msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)
             v.update(
                 x_m=x,
                 y_m=y,
-                z_m=z,
+                z_m=self.home.z(rel),
+                relative_alt_m=rel,
+                amsl_m=msg.alt * 1e-3,
                 lat_deg=lat,
                 lon_deg=lon,
                 vx_m_s=ve,
@@ -194,6 +215,11 @@ class StateTracker:
             )
             if v.get("heading_rad") is None and msg.hdg != 65535:
                 v["heading_rad"] = wrap_pi(math.radians(msg.hdg * 0.01))
+        elif t == "HOME_POSITION":
+            change = self.home.update(msg.altitude * 1e-3)
+            rel = v.get("relative_alt_m")
+            v.update(home_amsl_m=self.home.amsl_m, home_source=self.home.source,
+                     vehicle_home_amsl_m=self.home.reported_m, z_m=None if rel is None else self.home.z(rel))
         elif t == "ATTITUDE":
             v.update(
                 roll_rad=float(msg.roll),
@@ -202,6 +228,7 @@ class StateTracker:
                 yaw_rate_rad_s=float(msg.yawspeed),
             )
         elif t == "HEARTBEAT":
+            self.home.set_armed(bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
             v.update(
                 armed=bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
                 custom_mode=int(msg.custom_mode),
@@ -223,5 +250,6 @@ class StateTracker:
         elif t == "GPS_RAW_INT":
             v.update(gps_fix_type=int(msg.fix_type), satellites_visible=int(msg.satellites_visible))
         else:
-            return
+            return None
         v["time_s"] = now
+        return change

@@ -14,7 +14,6 @@ from tests.e2e.conftest import run_sim
 
 SCENARIO = Path(__file__).with_name("uneven-ground.toml")
 GROUND = ("--ground-m", "-4,4,-3,2")
-ITEM = "issue 21 item 7: z = relative_alt + (home AMSL − origin AMSL)"
 R_3D = 30.0
 BAND = (30.0, 90.0)
 
@@ -28,13 +27,11 @@ def _judge(data: dict) -> None:
         assert BAND[0] - 0.5 <= d["final"]["z"] <= BAND[1] + 0.5, d  # the truth's z: above the origin's ground
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 @pytest.mark.timeout(220)
 def test_uneven_ground_with_home_position_keeps_the_band_and_3d_separation(tmp_path: Path) -> None:
     _judge(run_sim(str(SCENARIO), tmp_path / "run", *GROUND, duration_s=120.0, timeout_s=200.0))
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 @pytest.mark.timeout(220)
 def test_uneven_ground_and_gps_bias_with_surveyed_homes_on_ardupilot(tmp_path: Path) -> None:
     data = run_sim(str(SCENARIO), tmp_path / "run", *GROUND, "--amsl-bias-m", "random", "--home-amsl", "surveyed",

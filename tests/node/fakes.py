@@ -26,7 +26,8 @@ MAP = SimpleNamespace(version=(1, 1), region=((-200.0, -200.0), (200.0, -200.0),
                       baseline=1000.0, gsd_cm=None, aoi_threshold=math.exp(-1), target_coverage=0.95)
 
 
-GOOD = {"x_m": 0.0, "y_m": 10.0, "z_m": 40.0, "vx_m_s": 0.0, "vy_m_s": 0.0, "vz_m_s": 0.0, "heading_rad": 0.0}
+GOOD = {"x_m": 0.0, "y_m": 10.0, "z_m": 40.0, "vx_m_s": 0.0, "vy_m_s": 0.0, "vz_m_s": 0.0, "heading_rad": 0.0,
+        "relative_alt_m": 40.0, "home_known": True}
 
 
 class FakeLink:

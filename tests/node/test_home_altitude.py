@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -14,15 +15,12 @@ import pytest
 
 from companion.coverage.scenario import Scenario
 from companion.node.config import ConfigError, parse_config
-from companion.node.states import FlightState
-from companion.sim.configs import companion_config
+from companion.node.states import FlightState, status_mode
+from companion.sim.configs import companion_config, to_toml
 from tests.node.fakes import FakeLink, make_app
 from tests.node.helpers import good_config
 
-ITEM = "issue 21 item 7: one altitude reference for the swarm"
 
-
-@pytest.mark.xfail(strict=True, reason=ITEM)
 def test_the_origins_altitude_is_required() -> None:
     doc = good_config()
     del doc["origin"]["alt_m"]
@@ -30,7 +28,6 @@ def test_the_origins_altitude_is_required() -> None:
         parse_config(doc, "d.toml")
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 def test_a_surveyed_home_altitude_is_read_and_checked() -> None:
     assert parse_config(good_config(), "d.toml").vehicle.home_amsl_m is None
     assert parse_config(good_config(vehicle={"home_amsl_m": 491.5}), "d.toml").vehicle.home_amsl_m == 491.5
@@ -40,15 +37,13 @@ def test_a_surveyed_home_altitude_is_read_and_checked() -> None:
         assert err.value.key == "vehicle.home_amsl_m", str(err.value)
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 def test_the_sim_writes_a_surveyed_home_that_the_companion_reads(tmp_path: Path) -> None:
     sc = Scenario.load("paper-case-1")
     doc = companion_config(sc, sc.drones[0], connection="udpin://127.0.0.1:14540", mesh_endpoint="tcp/127.0.0.1:7447",
                            swarm="s", operator_pub=tmp_path / "op.pub", record_path=tmp_path / "r.jsonl",
                            time_scale=1.0, rate_hz=None, rank=0, home_amsl_m=492.0)
     doc["mesh"]["operator_public_key"] = "11" * 32
-    doc["vehicle"] = {k: v for k, v in doc["vehicle"].items() if v is not None}
-    assert parse_config(doc, "d.toml").vehicle.home_amsl_m == 492.0
+    assert parse_config(tomllib.loads(to_toml(doc)), "d.toml").vehicle.home_amsl_m == 492.0  # as the file has it
 
 
 class _Acks:
@@ -59,10 +54,7 @@ class _Acks:
         self.acks.append((accepted, detail))
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 def test_start_is_refused_and_the_status_says_so_until_a_home_altitude_is_known(tmp_path: Path) -> None:
-    from companion.node.states import status_mode
-
     link = FakeLink(z_m=None, home_known=False, relative_alt_m=0.0, in_air=False)
     app = make_app(tmp_path, link)
     app.state = FlightState.READY
@@ -87,7 +79,6 @@ class _TakeoffLink(FakeLink):
         self.takeoffs.append(altitude_m)
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 @pytest.mark.parametrize(("ground_m", "above_home_m"), [(4.0, 36.0), (-3.0, 43.0)])
 def test_takeoff_climbs_to_the_swarm_altitude_counted_from_the_drones_own_home(
         tmp_path: Path, ground_m: float, above_home_m: float) -> None:
@@ -100,7 +91,6 @@ def test_takeoff_climbs_to_the_swarm_altitude_counted_from_the_drones_own_home(
     assert app.state is FlightState.COVERING
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 def test_a_takeoff_altitude_below_the_drones_own_home_is_refused(tmp_path: Path) -> None:
     link = _TakeoffLink(z_m=39.0, relative_alt_m=0.0, home_known=True, in_air=False)  # launched from a 39 m roof
     app = make_app(tmp_path, link)

@@ -20,7 +20,7 @@ def test_origin_round_trip_and_axes() -> None:
     lat, lon, _ = pymap3d.enu2geodetic(30.0, 100.0, 0.0, ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m)
     x, y, z = ORIGIN.to_enu(lat, lon, 12.5)
     assert (x, y) == pytest.approx((30.0, 100.0), abs=1e-3)
-    assert z == 12.5  # height above home, not an ENU z
+    assert z == 12.5  # the given height above the origin's ground, not an ENU z
     assert ORIGIN.to_geodetic(30.0, 100.0) == pytest.approx((lat, lon), abs=1e-9)
 
 
@@ -40,6 +40,7 @@ def test_tracker_builds_swarm_frame_state() -> None:
     lat, lon, _ = pymap3d.enu2geodetic(-20.0, 50.0, 0.0, ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m)
     tr = StateTracker(ORIGIN, Px4Autopilot().mode_name)
     assert not tr.snapshot().has_position
+    tr.update(FakeMsg("HOME_POSITION", altitude=488000))  # home on the origin's ground: z = relative_alt
     tr.update(
         FakeMsg(
             "GLOBAL_POSITION_INT",

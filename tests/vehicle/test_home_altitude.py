@@ -9,13 +9,13 @@ import pymap3d
 import pytest
 
 from companion.vehicle.frames import GeodeticOrigin
+from companion.vehicle.home import swarm_z
 from companion.vehicle.state import StateTracker
 
 from .fakes import FakeMsg
 
 ORIGIN = GeodeticOrigin(47.397742, 8.545594, 488.0)
 LAT, LON, _ = pymap3d.enu2geodetic(10.0, 20.0, 0.0, ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m)
-ITEM = "issue 21 item 7: z = relative_alt + (home AMSL − origin AMSL)"
 
 
 def _gpi(relative_alt_m: float, amsl_m: float) -> FakeMsg:
@@ -35,10 +35,7 @@ def _tracker(**kw: Any) -> StateTracker:
     return StateTracker(ORIGIN, **kw)
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 def test_z_is_relative_alt_plus_the_homes_height_above_the_origin() -> None:
-    from companion.vehicle.home import swarm_z
-
     assert swarm_z(40.0, 492.0, 488.0) == 44.0
     assert swarm_z(40.0, 485.0, 488.0) == 37.0
     tr = _tracker()
@@ -53,7 +50,6 @@ def test_z_is_relative_alt_plus_the_homes_height_above_the_origin() -> None:
     assert tr.snapshot().z_m == pytest.approx(16.5)
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 def test_a_configured_home_overrides_the_biased_home_position() -> None:
     tr = _tracker(home_amsl_m=485.0)  # surveyed: the launch point is 3 m below the origin's ground
     tr.update(_gpi(30.0, 517.5))  # GPS 2.5 m high: HOME_POSITION says 487.5
@@ -63,7 +59,6 @@ def test_a_configured_home_overrides_the_biased_home_position() -> None:
     assert s.z_m == pytest.approx(27.0) and s.home_source == "configured" and s.vehicle_home_amsl_m == 487.5
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 @pytest.mark.parametrize("configured", [None, 490.0])
 def test_a_home_that_moves_in_flight_is_followed_and_flagged(configured: float | None) -> None:
     tr = _tracker(home_amsl_m=configured)

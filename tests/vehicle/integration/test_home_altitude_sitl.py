@@ -17,7 +17,6 @@ from tests.harness.vehicle_model import HOME
 FLAVOURS = ["px4", "ardupilot"]
 GROUNDS = (0.0, 4.0, -3.0)
 BIASES = (2.5, -1.5, -3.0)
-ITEM = "issue 21 item 7: z = relative_alt + (home AMSL − origin AMSL)"
 EXTRA = ("--ground-m", ",".join(map(str, GROUNDS)), "--amsl-bias-m", ",".join(map(str, BIASES)))
 
 
@@ -26,7 +25,6 @@ def _z(link: Any) -> float | None:
     return z
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_z_is_the_height_above_the_origins_ground_on_uneven_ground(autopilot: str) -> None:
@@ -44,7 +42,6 @@ def test_z_is_the_height_above_the_origins_ground_on_uneven_ground(autopilot: st
                 assert reported.state().home_source == "HOME_POSITION"
 
 
-@pytest.mark.xfail(strict=True, reason=ITEM)
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_takeoff_counts_from_home_and_a_home_moved_in_flight_is_followed_and_logged(
