@@ -113,6 +113,8 @@ class CommandHandler:
             return self._request_message(int_param(p[0]), p[1], COMP_AUTOPILOT, link)
         if cmd == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return ACCEPTED, lambda: io.emit(msgs.autopilot_version(v), link=link)
+        if cmd == mavlink2.MAV_CMD_DO_SET_HOME:
+            return v.set_home(p), None
         if cmd == mavlink2.MAV_CMD_GET_HOME_POSITION:
             return ACCEPTED, lambda: io.emit(msgs.home_position(v), link=link)
         if cmd == mavlink2.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE:

@@ -72,7 +72,7 @@ def gps_raw(v: Vehicle) -> Any:
     vel = int(math.hypot(af.vn, af.ve) * 100)
     cog = int((math.degrees(math.atan2(af.ve, af.vn)) % 360.0) * 100) if vel > 10 else 65535
     return mavlink2.MAVLink_gps_raw_int_message(int(v.now() * 1e6), 3, int(lat * 1e7), int(lon * 1e7),
-                                                int(alt * 1000), 80, 120, vel, cog, 14)
+                                                int(v.alt.reported_amsl_m(alt) * 1000), 80, 120, vel, cog, 14)
 
 
 def attitude(v: Vehicle) -> Any:
@@ -94,8 +94,8 @@ def global_position(v: Vehicle) -> Any:
     af = v.af
     hdg = int((math.degrees(af.yaw) % 360.0) * 100) % 36000
     return mavlink2.MAVLink_global_position_int_message(
-        ms(v), round(lat * 1e7), round(lon * 1e7), round(alt * 1000), round(-af.d * 1000), int(af.vn * 100),
-        int(af.ve * 100), int(af.vd * 100), hdg)
+        ms(v), round(lat * 1e7), round(lon * 1e7), round(v.alt.reported_amsl_m(alt) * 1000),
+        round(v.alt.relative_alt_m(af.height_m) * 1000), int(af.vn * 100), int(af.ve * 100), int(af.vd * 100), hdg)
 
 
 def position_target(v: Vehicle) -> Any:
@@ -122,7 +122,7 @@ def autopilot_version(v: Vehicle) -> Any:
 
 def home_position(v: Vehicle) -> Any:
     return mavlink2.MAVLink_home_position_message(int(v.home.lat0 * 1e7), int(v.home.lon0 * 1e7),
-                                                  int(v.cfg.home_alt_m * 1000), 0.0, 0.0, 0.0,
+                                                  round(v.alt.reported_home_amsl_m * 1000), 0.0, 0.0, 0.0,
                                                   [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(v.now() * 1e6))
 
 

@@ -25,6 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from . import messages as msgs
 from . import modes as M
 from .airframe import STILL, Airframe
+from .altitude import altitude_for
 from .autopilots import make_autopilot
 from .camera_model import CameraModel
 from .config import SimConfig, VehicleConfig
@@ -59,7 +60,9 @@ class Vehicle:
         self.camera = CameraModel(cfg.camera)
         self.origin = origin
         lat, lon, _ = origin.enu_to_geodetic(cfg.spawn_e_m, cfg.spawn_n_m, 0.0)
-        self.home = LocalTangentPlane(lat, lon, cfg.home_alt_m)
+        seed = cfg.seed if cfg.seed is not None else 1000 + cfg.instance
+        self.alt = altitude_for(cfg.home_alt_m, cfg.ground_m, cfg.amsl_bias_m, seed)  # ground, home, GPS bias
+        self.home = LocalTangentPlane(lat, lon, self.alt.launch_amsl_m)
         self.mode = self.autopilot.initial_mode
         self.mode_since = 0.0  # sim time of the last mode change
         self.failsafe_reason = ""
@@ -72,7 +75,7 @@ class Vehicle:
         self.rc_throttle = cfg.rc_throttle  # its throttle stick, 0 (down) .. 1 (up)
         self.events: deque[str] = deque(maxlen=50)
         self._geo_cache_t = -1.0
-        self._geo: tuple[float, float, float] = (lat, lon, cfg.home_alt_m)
+        self._geo: tuple[float, float, float] = (lat, lon, self.alt.launch_amsl_m)
         self.io = MavlinkIO(self, sim.signing_key)
 
     # ---- plumbing -----------------------------------------------------------------------------
@@ -197,6 +200,7 @@ class Vehicle:
         self.autopilot.on_mode_commanded(mode)
 
     def arm(self) -> None:
+        self.alt.set_home_here(self.af.height_m)  # both stacks put home where the vehicle arms
         self.af.armed = True
         self.af.took_off = False
         self._landed_since = None
@@ -206,6 +210,15 @@ class Vehicle:
         if self.af.armed:
             self.af.armed = False
             self.event(f"Disarmed: {reason}", 5)
+
+    def set_home(self, p: tuple[float, ...]) -> int:
+        """MAV_CMD_DO_SET_HOME (``altitude.py``); ArduPilot sends HOME_POSITION on every change
+        (AP_AHRS::set_home), PX4 at the stream's rate."""
+        if not self.alt.do_set_home(p, self.af.height_m):
+            return mavlink2.MAV_RESULT_DENIED
+        if self.autopilot.name == "ardupilot":
+            self.io.emit(msgs.home_position(self))
+        return mavlink2.MAV_RESULT_ACCEPTED
 
     # ---- what every stack does ----------------------------------------------------------------
     def _logic(self, t: float) -> None:
@@ -238,13 +251,13 @@ class Vehicle:
         return self.gimbal.q_earth(self.af.yaw)
 
     def image_centre(self) -> tuple[float, float, float] | None:
-        """Ground point (flat ground at home altitude) on the optical axis: (lat, lon, alt) or None."""
+        """Ground point (flat ground at the swarm origin's level) on the optical axis: (lat, lon, alt) or None."""
         d = quat_rotate(self.camera_q_earth(), (1.0, 0.0, 0.0))
-        height = self.af.height_m
+        height = self.alt.above_origin_m(self.af.height_m)
         if d[2] <= 1e-6 or height <= 0.0:
             return None
         t = height / d[2]
-        return self.home.enu_to_geodetic(self.af.e + t * d[1], self.af.n + t * d[0], 0.0)
+        return self.home.enu_to_geodetic(self.af.e + t * d[1], self.af.n + t * d[0], -self.alt.ground_m)
 
     # ---- ground truth -------------------------------------------------------------------------
     def truth(self) -> dict[str, Any]:
@@ -258,8 +271,9 @@ class Vehicle:
         last_sp = self.last_setpoint_t if self.last_setpoint_t > 0 else None
         return {
             "instance": cfg.instance, "sysid": self.sysid, "autopilot": cfg.autopilot, "t": self.now(),
-            "lat": lat, "lon": lon, "alt_amsl": alt, "relative_alt": af.height_m,
-            "x": cfg.spawn_e_m + af.e, "y": cfg.spawn_n_m + af.n, "z": af.height_m,
+            "lat": lat, "lon": lon, "alt_amsl": alt, "relative_alt": self.alt.relative_alt_m(af.height_m),
+            "x": cfg.spawn_e_m + af.e, "y": cfg.spawn_n_m + af.n, "z": self.alt.above_origin_m(af.height_m),
+            "ground_m": self.alt.ground_m, "amsl_bias_m": self.alt.bias_m, "home_amsl": self.alt.home_amsl_m,
             "local_ned": [af.n, af.e, af.d],
             "vx": af.ve, "vy": af.vn, "vz": -af.vd, "velocity_ned": [af.vn, af.ve, af.vd],
             "heading_deg": math.degrees(af.yaw) % 360.0, "yaw_rad": af.yaw, "yaw_rate_rad_s": af.yaw_rate,

@@ -141,7 +141,7 @@ class PX4(Autopilot):
             return TEMP_REJECTED
         rel = v.params["MIS_TAKEOFF_ALT"]
         if math.isfinite(param7):
-            rel = max(param7 - v.cfg.home_alt_m, v.params["MIS_TAKEOFF_ALT"])
+            rel = max(param7 - v.alt.reported_home_amsl_m, v.params["MIS_TAKEOFF_ALT"])
         v.command_mode("AUTO.TAKEOFF")
         v.nav.takeoff_alt_m = rel
         v.nav.hold = (af.n, af.e, -rel)
