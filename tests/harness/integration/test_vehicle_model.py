@@ -17,7 +17,9 @@ def test_the_fixture_starts_what_it_is_given(vehicle_model: VehicleModel) -> Non
     vm = vehicle_model
     assert vm.autopilot == "ardupilot" and "instances=2" in vm.ready_line
     assert len(vm.ports) == len(vm.local_ports) == 2 and not set(vm.ports) & set(vm.local_ports)
-    assert vm.args[vm.args.index("--param"):][:2] == ["--param", "WPNAV_SPEED_UP=300"]
+    params = [vm.args[i + 1] for i, a in enumerate(vm.args) if a == "--param"]
+    assert "WPNAV_SPEED_UP=300" in params
+    assert "FS_THR_ENABLE=0" in params  # an ArduPilot without a transmitter (docs/vehicle.md)
     with vm.control() as cc:
         assert cc.truth(1)["sysid"] == 2
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # vehicle 2 sends to its port
