@@ -110,6 +110,9 @@ def _parse_params(items: tuple[str, ...], instances: int) -> list[dict[str, floa
 @click.option("--local-port-base", default=24540, show_default=True, help="... from local port this+i.")
 @click.option("--gcs-port", default=14550, show_default=True, help="Ground-station port (0: no GCS link).")
 @click.option("--gcs-local-port-base", default=18570, show_default=True, help="GCS link i sends from this+i.")
+@click.option("--gcs-shared", is_flag=True,
+              help="The ground station shares the companion's MAVLink instance (one stream table), as behind "
+                   "mavlink-router; without it each has its own instance.")
 @click.option("--firmware-version", default=None, metavar="X.Y.Z",
               help="The autopilot release (AUTOPILOT_VERSION; whether it can sign). Default: PX4 "
                    f"{'.'.join(map(str, DEFAULT_VERSION['px4']))}, ArduPilot "
@@ -141,7 +144,8 @@ def _parse_params(items: tuple[str, ...], instances: int) -> list[dict[str, floa
 @click.option("--amsl-bias-m", default=None, help="GPS altitude bias in every reported AMSL value (m): one for all, "
               "one per instance, or 'random' (±3 m per boot, seeded).")
 def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: float, base_port: int,
-         local_port_base: int, gcs_port: int, gcs_local_port_base: int, firmware_version: str | None,
+         local_port_base: int, gcs_port: int, gcs_local_port_base: int, gcs_shared: bool,
+         firmware_version: str | None,
          signing_key: str | None,
          control_port: int, truth_path: str | None, truth_rate: float, loss_pct: float, latency_ms: float,
          jitter_ms: float, camera_range_zoom_only: bool, camera_proxy: bool, focal_range: str, params: tuple[str, ...],
@@ -180,7 +184,8 @@ def sitl(instances: int, autopilot: str, home: str, spawn: str | None, speed: fl
             home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
             spawn_e_m=points[i][0], spawn_n_m=points[i][1],
             target_port=base_port + i, local_port=local_port_base + i if local_port_base else 0,
-            gcs_port=gcs_port, gcs_local_port=gcs_local_port_base + i if gcs_port and gcs_local_port_base else 0,
+            gcs_port=gcs_port, gcs_shared=gcs_shared,
+            gcs_local_port=gcs_local_port_base + i if gcs_port and gcs_local_port_base else 0,
             camera=cam, camera_proxy=camera_proxy, params=overrides[i], wind_ne_m_s=(wn, we),
             position_noise_m=position_noise, rc_present=rc == "present", rc_throttle=rc_throttle,
             ground_m=float(grounds[i] or 0.0), amsl_bias_m=biases[i],

@@ -71,6 +71,7 @@ class VehicleConfig:
     local_port: int = 24540  # ... from this port (0: any)
     gcs_port: int = 0  # 0: no ground-station link
     gcs_local_port: int = 0
+    gcs_shared: bool = False  # the ground station shares the companion's instance (behind mavlink-router)
     host: str = "127.0.0.1"
     camera: CameraConfig = field(default_factory=CameraConfig)
     camera_proxy: bool = False  # the autopilot (comp 1) also answers for the camera as camera_device_id 1

@@ -23,9 +23,13 @@ class Link(asyncio.DatagramProtocol):
 
     def __init__(self, name: str, default_remote: tuple[str, int], faults: Faults, rng: random.Random,
                  now: Callable[[], float], on_message: Callable[[Any, Link], None],
-                 signing_key: bytes | None, accepts_unsigned: Callable[[int], bool] | None = None) -> None:
+                 signing_key: bytes | None, accepts_unsigned: Callable[[int], bool] | None = None,
+                 mirror: tuple[str, int] | None = None) -> None:
         self.name = name
         self.remote = default_remote
+        #: a second client of this same instance (a ground station behind mavlink-router): it gets every
+        #: frame too, and what it sends is handled on this link, sharing its stream table
+        self.mirror = mirror
         self.faults = faults
         self.rng = rng
         self.now = now
@@ -101,7 +105,8 @@ class Link(asyncio.DatagramProtocol):
                     self.rx_bad += 1
                 continue
             self.rx_frames += 1
-            self.remote = (addr[0], addr[1])
+            if (addr[0], addr[1]) != self.mirror:
+                self.remote = (addr[0], addr[1])
             self.last_rx_time = self.now()
             self.on_message(m, self)
 
@@ -114,10 +119,12 @@ class Link(asyncio.DatagramProtocol):
             return
         self.tx_frames += 1
         delay = self._delay_s()
-        if delay > 0.0 and self._loop is not None:
-            self._loop.call_later(delay, self._sendto, buf, self.remote)
-        else:
-            self.transport.sendto(buf, self.remote)
+        for addr in (self.remote,) if self.mirror is None or self.mirror == self.remote else (self.remote,
+                                                                                               self.mirror):
+            if delay > 0.0 and self._loop is not None:
+                self._loop.call_later(delay, self._sendto, buf, addr)
+            else:
+                self.transport.sendto(buf, addr)
 
     def _sendto(self, buf: bytes, addr: tuple[str, int]) -> None:
         if self.transport is not None and not self.transport.is_closing():
@@ -126,6 +133,7 @@ class Link(asyncio.DatagramProtocol):
     def stats(self) -> dict[str, object]:
         return {
             "remote": f"{self.remote[0]}:{self.remote[1]}",
+            "mirror": f"{self.mirror[0]}:{self.mirror[1]}" if self.mirror else None,
             "signing": self.signing,
             "rx_frames": self.rx_frames,
             "rx_dropped": self.rx_dropped,

@@ -79,12 +79,14 @@ class Simulator:
         loop = asyncio.get_running_loop()
         for v in self.vehicles:
             c = v.cfg
+            shared = c.gcs_shared and c.gcs_port
             pairs = [("api", (c.host, c.target_port), c.local_port)]
-            if c.gcs_port:
+            if c.gcs_port and not shared:
                 pairs.append(("gcs", (c.host, c.gcs_port), c.gcs_local_port))
             for name, remote, local in pairs:
                 link = Link(name, remote, v.faults, v.rng, self.clock, v.handle,
-                            v.firmware.signing_key(self.sim.signing_key), v.firmware.accepts_unsigned)
+                            v.firmware.signing_key(self.sim.signing_key), v.firmware.accepts_unsigned,
+                            mirror=(c.host, c.gcs_port) if shared else None)
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 sock.setblocking(False)
                 sock.bind((c.host, local))
