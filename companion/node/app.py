@@ -145,7 +145,7 @@ class CompanionApp:
         link_cfg = LinkConfig(
             connection=v.connection, origin=GeodeticOrigin(*c.origin), target_system=v.target_system,
             setpoint_rate_hz=v.setpoint_rate_hz * k, time_scale=k, signing_key_path=v.signing_key,
-            heartbeat_timeout_s=max(1.0, 3.0 / k), home_amsl_m=v.home_amsl_m,
+            heartbeat_timeout_s=max(1.0, 3.0 / k), home_amsl_m=v.home_amsl_m, shared_instance=v.shared_instance,
         )
         self.link = VehicleLink(link_cfg).open(timeout_s=v.connect_timeout_s)
         self.link.on_home_changed.append(lambda change: self._from_thread(self._on_home_changed, change))

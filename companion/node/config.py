@@ -58,6 +58,9 @@ class VehicleSettings:
     #: the home's altitude (m AMSL, the launch point's surveyed ground) where the vehicle's GPS altitude is
     #: not trusted: z uses it instead of HOME_POSITION.altitude (companion.vehicle.home)
     home_amsl_m: float | None = None
+    #: the autopilot's MAVLink instance is shared with a ground station (mavlink-router on its one port): never
+    #: turn a stream off or lower it there (docs/vehicle.md, "A dedicated instance, or a shared one")
+    shared_instance: bool = False
 
 
 @dataclass(frozen=True)
@@ -197,6 +200,7 @@ def parse_config(data: Any, source: str = "<memory>") -> CompanionConfig:
         gimbal_component=vf.integer("gimbal_component", 1, minimum=1),
         camera_component=vf.integer("camera_component", 100, minimum=1),
         home_amsl_m=vf.number("home_amsl_m", None, minimum=-1000, maximum=10000),
+        shared_instance=_bool(vf, "shared_instance", False),
     )
     vf.done()
 

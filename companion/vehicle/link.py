@@ -91,6 +91,7 @@ from companion.vehicle.state import (
     StateTracker,
     VehicleState,
 )
+from companion.vehicle.stream_check import StreamWatch
 from companion.vehicle.transport import Transport, open_transport
 
 log = logging.getLogger(__name__)
@@ -101,6 +102,7 @@ MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_STATE_ACTIVE = 4
+MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 #: with at least this share of the vehicle's frames lost the link counts as lossy (``VehicleLink.lossy``):
@@ -117,6 +119,10 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "SYS_STATUS": 1.0,
     "GPS_RAW_INT": 1.0,
     "HOME_POSITION": 0.5,
+    # the gimbal's read-back at the control rate, its manager's status (who is in control); PX4's ONBOARD
+    # defaults are 1 and 0.5 Hz, ArduPilot's SR_EXTRA3 and none: 0 (docs/vehicle.md)
+    "GIMBAL_DEVICE_ATTITUDE_STATUS": 10.0,
+    "GIMBAL_MANAGER_STATUS": 1.0,
     # streamed by default and read by nothing here: not sent at all costs neither side anything (the
     # drop_messages filter below is for autopilots that refuse to turn them off)
     "LOCAL_POSITION_NED": 0.0,
@@ -151,6 +157,9 @@ class LinkConfig:
     #: the home's altitude (m AMSL) where the vehicle's GPS altitude is not trusted: z uses it instead of
     #: HOME_POSITION.altitude (companion.vehicle.home)
     home_amsl_m: float | None = None
+    #: the autopilot's MAVLink instance is shared with a ground station (e.g. through mavlink-router): a
+    #: rate set here is set for it too (PX4), so streams are never turned off or lowered, only raised
+    shared_instance: bool = False
 
 
 class VehicleLink:
@@ -182,6 +191,9 @@ class VehicleLink:
         self._tracker = StateTracker(config.origin, home_amsl_m=config.home_amsl_m)
         self._rates = RateMeter()
         self._loss = LossMeter()
+        self._streams = StreamWatch()
+        self._stream_requests: dict[str, tuple[float, int]] = {}  # name -> (rate Hz vehicle time, component)
+        self._streams_checked_s = 0.0
         self._stop = threading.Event()
         self.waiters.on_register = self._wake_receiver  # an answer is expected: read each frame as it comes
         self._threads: list[threading.Thread] = []
@@ -317,6 +329,8 @@ class VehicleLink:
             send_errors=self._send_errors + (self._transport.send_errors if self._transport is not None else 0),
             loss_fraction=self._loss.fraction,
             command_resends=self.commands.resends,
+            stream_rerequests=self._streams.rerequests,
+            stream_rates_hz=self._streams.measured_hz(),
         )
 
     @property
@@ -484,9 +498,42 @@ class VehicleLink:
         return int(getattr(self._mavlink, f"MAVLINK_MSG_ID_{name}"))
 
     def set_message_interval(self, name: str, rate_hz: float, target_component: int | None = None) -> None:
-        """MAV_CMD_SET_MESSAGE_INTERVAL; rate 0 turns the stream off."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL (``rate_hz`` in the vehicle's time; 0 turns the stream off), then
+        watched: a stream that does not keep the rate is asked for again (``stream_check``). On a shared
+        instance (``LinkConfig.shared_instance``) a stream is never turned off or lowered."""
+        comp = self.config.autopilot_component if target_component is None else target_component
+        if self.config.shared_instance:
+            current = self.message_interval_hz(name, comp)
+            if rate_hz <= 0 or (current is not None and current >= rate_hz):
+                log.info("shared instance: %s left at %s Hz (wanted %g Hz)", name,
+                         "its" if current is None else f"{current:g}", rate_hz)
+                self._streams.requested(name, 0.0 if rate_hz <= 0 else (current or 0.0) * self.config.time_scale)
+                return
         interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
-        self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (self.message_id(name), interval_us), target_component)
+        self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (self.message_id(name), interval_us), comp)
+        self._stream_requests[name] = (rate_hz, comp)
+        self._streams.requested(name, rate_hz * self.config.time_scale)
+
+    def message_interval_hz(self, name: str, target_component: int | None = None,
+                            timeout_s: float = 1.0) -> float | None:
+        """The rate (Hz, vehicle time) ``name`` streams at now (MAV_CMD_GET_MESSAGE_INTERVAL); 0 when off, None
+        when the autopilot did not say."""
+        comp = self.config.autopilot_component if target_component is None else target_component
+        mid = self.message_id(name)
+        target = self._target()
+        self._keep(("MESSAGE_INTERVAL",))
+        waiter = self.waiters.register(lambda m: m.get_type() == "MESSAGE_INTERVAL" and m.message_id == mid
+                                       and m.get_srcSystem() == target)
+        try:
+            self.command(MAV_CMD_GET_MESSAGE_INTERVAL, (mid,), comp)
+            if not waiter.event.wait(timeout_s):
+                return None
+            us = int(waiter.message.interval_us)
+            return 0.0 if us <= 0 else 1e6 / us
+        except VehicleLinkError:
+            return None
+        finally:
+            self.waiters.unregister(waiter)
 
     def request_message(self, name: str, target_component: int | None = None, timeout_s: float = 2.0) -> Any:
         """MAV_CMD_REQUEST_MESSAGE and wait for the message from that component."""
@@ -511,6 +558,28 @@ class VehicleLink:
                 self.set_message_interval(name, hz)
             except (VehicleLinkError, AttributeError) as exc:  # CommandError, or the link closed meanwhile
                 log.warning("stream %s at %g Hz not set: %s", name, hz, exc)
+
+    def _check_streams(self) -> None:
+        """On the receiver, at most twice a second: ask again for streams short of their rate (off the
+        receiver: a command waits for its ACK, which the receiver must read)."""
+        now = time.monotonic()
+        if now - self._streams_checked_s < 0.5 or not self._connected:
+            return
+        self._streams_checked_s = now
+        short = self._streams.due(self._loss.fraction)
+        if short:
+            self._run_job(lambda: self._rerequest(short))
+
+    def _rerequest(self, names: list[str]) -> None:
+        measured = self._streams.measured_hz()
+        for name in names:
+            hz, comp = self._stream_requests.get(name, (self.config.stream_rates_hz.get(name, 0.0), 0))
+            log.warning("%s arrives at %.2f Hz of %g Hz asked for: asking again", name,
+                        measured.get(name, 0.0) / self.config.time_scale, hz, extra={"event": "stream_rerequest"})
+            try:
+                self.set_message_interval(name, hz, comp or None)
+            except (VehicleLinkError, AttributeError) as exc:
+                log.warning("stream %s at %g Hz not set again: %s", name, hz, exc)
 
     def request_home(self, timeout_s: float = 2.0) -> bool:
         """Ask for HOME_POSITION now (MAV_CMD_REQUEST_MESSAGE 242): z needs a home altitude, and ArduPilot
@@ -865,6 +934,8 @@ class VehicleLink:
                 self.config.heartbeat_timeout_s,
             )
         self._connected = alive
+        if alive:
+            self._check_streams()
 
     _had_connection = False
 
@@ -878,6 +949,7 @@ class VehicleLink:
             self.waiters.dispatch(msg)
             return
         self._rates.count(mtype)
+        self._streams.count(mtype)
         self._loss.observe(msg.get_srcComponent(), msg.get_seq())
         from_autopilot = msg.get_srcComponent() == self.config.autopilot_component
         if from_autopilot:

@@ -33,20 +33,25 @@ def _rates(client: MavClient, seconds: float) -> dict[str, float]:
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(strict=True, reason="issue 21 item 2: the gimbal read-back is not asked for")
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_the_companion_gets_every_rate_it_depends_on(autopilot: str) -> None:
     """PX4's Onboard defaults give the gimbal read-back at 1 Hz, ArduPilot's none at all."""
+    def as_asked(rates: dict[str, float]) -> bool:
+        return all(abs(rates.get(name, 0.0) - hz) <= 0.3 * hz for name, hz in DEPENDED_ON.items())
+
     with start_vehicle_model(autopilot) as vm, open_link(vm) as link:
-        time.sleep(3.0)
-        rates = link.health().message_rates_hz
-        for name, hz in DEPENDED_ON.items():
-            assert rates.get(name, 0.0) == pytest.approx(hz, rel=0.3), (name, rates)
-        assert rates.get("LOCAL_POSITION_NED", 0.0) == 0.0  # off: nothing reads it
+        # a whole 2 s window after the requests (the first holds the stack's own defaults)
+        wait_until(lambda: as_asked(link.health().message_rates_hz), 8.0,
+                   message=lambda: str(link.health().message_rates_hz))
+        with vm.control() as ctl:  # off, not only dropped on arrival: the vehicle no longer sends it
+            lpn = str(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+            before = ctl.request("stats")["sent"][0].get(lpn, 0)
+            time.sleep(1.0)
+            assert ctl.request("stats")["sent"][0].get(lpn, 0) == before
+        assert set(DEPENDED_ON) <= set(link.health().stream_rates_hz)  # and watched
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.xfail(strict=True, reason="issue 21 items 2, 3: a stream short of its rate is not asked for again")
 def test_ardupilot_stream_group_reset_by_a_ground_station_is_asked_for_again() -> None:
     """Behind mavlink-router a ground station's REQUEST_DATA_STREAM resets a whole group on the shared port
     (GCS_Param.cpp handle_request_data_stream): the companion sees the gimbal read-back fall short and asks
@@ -69,8 +74,6 @@ def test_ardupilot_stream_group_reset_by_a_ground_station_is_asked_for_again() -
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(strict=True, reason="issue 21 item 3: the companion turns streams off and lowers them on a "
-                                       "shared instance")
 def test_px4_shared_instance_streams_are_never_turned_off_or_lowered() -> None:
     """PX4 keeps one stream table per instance: what the companion sets there, the ground station behind
     the same router gets. On a shared instance it neither turns LOCAL_POSITION_NED off nor lowers
