@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 from collections.abc import AsyncIterator, Callable
 from typing import Any, TypeVar
@@ -16,9 +17,12 @@ from mavsdk.asyncio import Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.camera import CameraAsync  # noqa: E402
 from mavsdk.asyncio.plugins.gimbal import ControlMode, GimbalAsync, GimbalMode, SendMode  # noqa: E402
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.component_type import ComponentType  # noqa: E402
+from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkMessage  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -50,6 +54,20 @@ async def _fly(sp: VehicleModel, autopilot: str) -> dict[str, Any]:
         assert drone is not None, "MAVSDK did not discover the autopilot"
         out["autopilot_type"] = int(await drone.autopilot_type())
         tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
+        if autopilot == "ardupilot":
+            # ArduPilot sends nothing but HEARTBEAT until asked (every SRn_ rate is 0 on Copter): a MAVSDK
+            # user sets the rates (MAVSDK issues #2516, #2742; docs/sitl.md "Fidelity: stream tables")
+            for set_rate in (tel.set_rate_position, tel.set_rate_attitude_euler, tel.set_rate_landed_state,
+                             tel.set_rate_home, tel.set_rate_gps_info, tel.set_rate_battery):
+                await set_rate(5.0)
+            direct = MavlinkDirectAsync(drone)
+            for mid in (mavlink2.MAVLINK_MSG_ID_SYS_STATUS, mavlink2.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS):
+                ack = await direct.send_command(MavlinkMessage(
+                    "COMMAND_LONG", 245, 190, 1, 1, json.dumps({
+                        "target_system": 1, "target_component": 1, "command": mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        "confirmation": 0, "param1": mid, "param2": 200_000, "param3": 0, "param4": 0, "param5": 0,
+                        "param6": 0, "param7": 0})))
+                assert json.loads(ack.fields_json)["result"] == mavlink2.MAV_RESULT_ACCEPTED, ack
         pos0 = await first(tel.subscribe_position())
         out["pos0"] = pos0
         out["mode0"] = int(await first(tel.subscribe_flight_mode()))
