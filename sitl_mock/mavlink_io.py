@@ -57,6 +57,7 @@ class MavlinkIO:
             "GIMBAL_MANAGER_SET_ATTITUDE": self._on_gimbal_set_attitude,
             "GIMBAL_MANAGER_SET_PITCHYAW": self._on_gimbal_set_pitchyaw,
             "TIMESYNC": self._on_timesync,
+            "REQUEST_DATA_STREAM": lambda msg, link: vehicle.autopilot.on_request_data_stream(msg, link),
         }
 
     # ---- sending ------------------------------------------------------------------------------

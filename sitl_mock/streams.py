@@ -13,23 +13,61 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 L = TypeVar("L")
 
-#: Default stream rates (Hz, sim time). Close to PX4's "onboard" link, thinned so that 32 vehicles stay
-#: cheap: ~70 messages/s per vehicle.
+_M = mavlink2
+
+#: The camera component's own streams (a MAVLink camera, not the autopilot's; issue 22 models cameras).
+CAMERA_RATES_HZ: dict[int, float] = {
+    _M.MAVLINK_MSG_ID_CAMERA_SETTINGS: 2.0,
+    _M.MAVLINK_MSG_ID_CAMERA_FOV_STATUS: 2.0,
+}
+
+#: PX4's ONBOARD-mode defaults for the messages the model sends (``mavlink_main.cpp``,
+#: ``Mavlink::configure_streams_to_default``, ``case MAVLINK_MODE_ONBOARD``, v1.14/v1.15; HEARTBEAT from
+#: ``Mavlink::task_main``). GPS_RAW_INT is "unlimited" there (sent on every GPS update): 5 Hz here.
+PX4_ONBOARD_RATES_HZ: dict[int, float] = {
+    _M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    _M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+    _M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    _M.MAVLINK_MSG_ID_ATTITUDE: 100.0,
+    _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    _M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    _M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    _M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    _M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS: 0.5,
+    _M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 1.0,
+    **CAMERA_RATES_HZ,
+}
+
+#: ArduPilot Copter's stream groups, for the messages the model sends (``ArduCopter/GCS_Mavlink.cpp``,
+#: ``STREAM_*_msgs[]``, 4.5): MAV_DATA_STREAM id -> messages. HOME_POSITION, EXTENDED_SYS_STATE,
+#: GIMBAL_MANAGER_STATUS and POSITION_TARGET_LOCAL_NED are in none: only an interval or a request sends them.
+ARDUPILOT_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    _M.MAV_DATA_STREAM_EXTENDED_STATUS: (_M.MAVLINK_MSG_ID_SYS_STATUS, _M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    _M.MAV_DATA_STREAM_POSITION: (_M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    _M.MAV_DATA_STREAM_EXTRA1: (_M.MAVLINK_MSG_ID_ATTITUDE,),
+    _M.MAV_DATA_STREAM_EXTRA3: (_M.MAVLINK_MSG_ID_BATTERY_STATUS, _M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS),
+}
+#: ArduPilot's defaults: every SRn_ rate is 0 on Copter (``GCS_MAVLINK_Parameters::var_info``), so a port
+#: sends nothing but HEARTBEAT (``initialise_message_intervals_from_streamrates``) until asked.
+ARDUPILOT_RATES_HZ: dict[int, float] = {_M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, **CAMERA_RATES_HZ}
+
+#: What the model streamed before it carried the stacks' tables (kept for tools that want a light load).
 DEFAULT_RATES_HZ: dict[int, float] = {
-    mavlink2.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
-    mavlink2.MAVLINK_MSG_ID_ATTITUDE: 10.0,
-    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
-    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
-    mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 5.0,
-    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
-    mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS: 5.0,
-    mavlink2.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 10.0,
-    mavlink2.MAVLINK_MSG_ID_CAMERA_SETTINGS: 2.0,
-    mavlink2.MAVLINK_MSG_ID_CAMERA_FOV_STATUS: 2.0,
+    _M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    _M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    _M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    _M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    _M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 5.0,
+    _M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    _M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    _M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS: 5.0,
+    _M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 10.0,
+    **CAMERA_RATES_HZ,
 }
 
 
@@ -67,6 +105,10 @@ class StreamScheduler(Generic[L]):
             table[mid] = [1.0 / hz if hz else 0.0, now]
         else:
             table[mid] = [max(interval_us / 1e6, 1e-3), now]
+
+    def set_rate(self, link: L, mid: int, rate_hz: float, now: float) -> None:
+        """Stream ``mid`` on ``link`` at ``rate_hz`` (0: off), e.g. a whole REQUEST_DATA_STREAM group."""
+        self.streams[link][mid] = [1.0 / rate_hz, now] if rate_hz > 0 else [0.0, 0.0]
 
     def interval_us(self, link: L, mid: int) -> int:
         """MESSAGE_INTERVAL.interval_us for ``mid`` on ``link`` (-1: not streamed)."""

@@ -6,6 +6,7 @@ Each behaviour cites the ArduPilot source it follows in docs/sitl.md's fidelity 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -15,6 +16,7 @@ from .. import system_status as SS
 from ..airframe import Limits
 from ..geometry import wrap_pi
 from ..navigation import NAN, Setpoint
+from ..streams import ARDUPILOT_RATES_HZ, ARDUPILOT_STREAM_GROUPS
 from .base import Autopilot, FenceCheck, int_param
 
 if TYPE_CHECKING:
@@ -56,6 +58,8 @@ class ArduPilot(Autopilot):
     refused: ClassVar[int] = FAILED
     gimbal_roll_forced_zero: ClassVar[bool] = True
     pitchyaw_needs_both: ClassVar[bool] = True
+    stream_rates_hz: ClassVar[Mapping[int, float]] = ARDUPILOT_RATES_HZ  # all SRn_ rates 0
+    pushes_gimbal_manager_status: ClassVar[bool] = True
 
     def __init__(self, vehicle: Vehicle) -> None:
         super().__init__(vehicle)
@@ -293,6 +297,19 @@ class ArduPilot(Autopilot):
         if behaviour == M.LAND and took_off:
             return 1.0
         return self.v.params["DISARM_DELAY"]
+
+    def on_request_data_stream(self, msg: Any, link: Any) -> None:
+        """GCS_Param.cpp handle_request_data_stream: the group's rate (0 with start_stop 0) for every message
+        of the group, on this link only, overwriting intervals set before; MAV_DATA_STREAM_ALL sets every
+        group (but PARAMS). Ignored when the port has SERIALn_OPTIONS bit 12 (not modelled)."""
+        if msg.target_system not in (0, self.v.sysid):
+            return
+        rate = float(msg.req_message_rate) if msg.start_stop else 0.0
+        groups = (ARDUPILOT_STREAM_GROUPS.values() if msg.req_stream_id == mavlink2.MAV_DATA_STREAM_ALL
+                  else [ARDUPILOT_STREAM_GROUPS.get(msg.req_stream_id, ())])
+        for group in groups:
+            for mid in group:
+                self.v.io.streams.set_rate(link, mid, rate, self.v.now())
 
     # ---- identity -----------------------------------------------------------------------------
     def version(self) -> tuple[int, int]:

@@ -10,7 +10,6 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from .. import modes as M
 from ..airframe import Limits
-from ..streams import DEFAULT_RATES_HZ
 
 if TYPE_CHECKING:
     from ..vehicle import Vehicle
@@ -51,8 +50,11 @@ class Autopilot(ABC):
     gimbal_roll_forced_zero: ClassVar[bool] = False
     #: GIMBAL_MANAGER_SET_PITCHYAW moves only when both angles are given
     pitchyaw_needs_both: ClassVar[bool] = False
-    #: message id -> the rate (Hz) each new link streams it at
-    stream_rates_hz: ClassVar[Mapping[int, float]] = DEFAULT_RATES_HZ
+    #: GIMBAL_MANAGER_STATUS goes out at once when the primary control changes (ArduPilot's AP_Mount sends
+    #: it on a configure; PX4 only at the stream's rate: streams/GIMBAL_MANAGER_STATUS.hpp)
+    pushes_gimbal_manager_status: ClassVar[bool] = False
+    #: message id -> the rate (Hz) each new link streams it at (interval 0 in SET_MESSAGE_INTERVAL: this rate)
+    stream_rates_hz: ClassVar[Mapping[int, float]]
 
     def __init__(self, vehicle: Vehicle) -> None:
         self.v = vehicle
@@ -151,6 +153,9 @@ class Autopilot(ABC):
     def accepts_param_set(self, name: str, param_type: int) -> bool:
         """Whether a PARAM_SET of ``name`` with this wire type is applied."""
         return True
+
+    def on_request_data_stream(self, msg: Any, link: Any) -> None:  # noqa: B027 (PX4 has no stream groups)
+        """REQUEST_DATA_STREAM: the legacy stream-group request."""
 
     @abstractmethod
     def version(self) -> tuple[int, int]:

@@ -6,6 +6,7 @@ Each behaviour cites the PX4 source it follows in docs/sitl.md's fidelity table.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -15,6 +16,7 @@ from .. import system_status as SS
 from ..airframe import Limits
 from ..navigation import NAN, Setpoint
 from ..params import REAL32
+from ..streams import PX4_ONBOARD_RATES_HZ
 from .base import Autopilot, FenceCheck, int_param
 from .px4_failsafe import (
     ACTION_MODE,
@@ -57,6 +59,7 @@ class PX4(Autopilot):
     rtl_mode: ClassVar[str] = "AUTO.RTL"
     refused: ClassVar[int] = TEMP_REJECTED
     mode_after_takeoff: ClassVar[str | None] = "AUTO.LOITER"  # takeoff done -> Hold
+    stream_rates_hz: ClassVar[Mapping[int, float]] = PX4_ONBOARD_RATES_HZ  # an instance in ONBOARD mode
 
     def __init__(self, vehicle: Vehicle) -> None:
         super().__init__(vehicle)
