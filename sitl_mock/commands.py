@@ -187,7 +187,11 @@ class CommandHandler:
         if mid == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT and not v.gps_ok:
             return TEMP_REJECTED, None
         builder = entry[0]
-        return ACCEPTED, lambda: io.emit(builder(v), comp, link)
+        return ACCEPTED, self._reply(mid, lambda: io.emit(builder(v), comp, link))
+
+    def _reply(self, mid: int, send: Reply) -> Reply:
+        """The requested message's sending, unless a test fault drops it (``Faults.drop_reply_for``)."""
+        return lambda: None if self.v.faults.take_reply_drop(mid) else send()
 
     # ---- camera commands ----------------------------------------------------------------------
     def _camera_command(self, link: Link, cmd: int, p: tuple[float, ...], sender: tuple[int, int],
@@ -217,7 +221,7 @@ class CommandHandler:
             if builder is None or int_param(p[1]) not in (0, 1):
                 result = UNSUPPORTED
             else:
-                result, after = ACCEPTED, lambda: io.emit(builder(v, 1), comp, link)
+                result, after = ACCEPTED, self._reply(int_param(p[0]), lambda: io.emit(builder(v, 1), comp, link))
         elif cmd == CMD_REQUEST_MESSAGE:
             result, after = self._request_message(int_param(p[0]), p[1], COMP_CAMERA, link)
         elif cmd == CMD_SET_MESSAGE_INTERVAL and not proxy:

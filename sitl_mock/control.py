@@ -9,7 +9,10 @@ or ``{"id": 7, "ok": false, "error": "..."}``. One datagram each way. Operations
   only ``fields`` (all when left out; one datagram holds 64 vehicles of a dozen fields). Monitors use this:
   32 ``truth`` requests to a loaded simulator span seconds, and distances between such samples are wrong
 - ``set_fault`` (instance, loss_pct, latency_ms, jitter_ms, blackout_s, gps_loss, gimbal_stuck,
-  drop_ack_for, drop_ack_count) -> the fault state; keys left out are unchanged
+  drop_ack_for, drop_ack_count, drop_reply_for, drop_reply_count, drop_sent_for, drop_sent_count) -> the
+  fault state; keys left out are unchanged. Test faults: ``drop_reply_for`` is a message id whose next
+  ``drop_reply_count`` replies to REQUEST_MESSAGE are dropped (the ACK still goes), ``drop_sent_for`` one whose
+  next ``drop_sent_count`` sendings are, whatever sends it (-1: all)
 - ``clear_faults`` (instance)
 - ``pilot_mode`` (instance, mode) -> MAV_RESULT of the takeover (a pilot's mode change)
 - ``set_rc`` (instance, present, throttle) -> the transmitter: switched on or off, its throttle stick 0..1
@@ -113,6 +116,10 @@ class ControlServer(asyncio.DatagramProtocol):
                 f.gimbal_stuck = bool(req["gimbal_stuck"])
             if req.get("drop_ack_for") is not None:
                 f.drop_ack_for[int(req["drop_ack_for"])] = int(req.get("drop_ack_count", 1))
+            if req.get("drop_reply_for") is not None:
+                f.drop_reply_for[int(req["drop_reply_for"])] = int(req.get("drop_reply_count", 1))
+            if req.get("drop_sent_for") is not None:
+                f.drop_sent_for[int(req["drop_sent_for"])] = int(req.get("drop_sent_count", 1))
             return f.as_dict(self.sim.clock())
         if op == "clear_faults":
             f = v.faults
@@ -120,6 +127,8 @@ class ControlServer(asyncio.DatagramProtocol):
             f.blackout_until = -1.0
             f.gps_loss = f.gimbal_stuck = False
             f.drop_ack_for.clear()
+            f.drop_reply_for.clear()
+            f.drop_sent_for.clear()
             return f.as_dict(self.sim.clock())
         if op == "pilot_mode":
             name = M.mode_by_name(v.cfg.autopilot, str(req["mode"]))

@@ -68,13 +68,15 @@ class MavlinkIO:
     def emit(self, msg: Any, comp: int = COMP_AUTOPILOT, link: Link | list[Link] | None = None) -> None:
         """Send on ``link`` (one, several, or None: every link), each with its own sequence numbers: PX4
         and ArduPilot count them per MAVLink channel, so a receiver's gaps are its own losses only."""
+        lost = self.v.faults.take_send_drop(msg.get_msgId())  # a test fault: lost on the way, on every link
         enc = self.enc[comp]
         for lk in self.links if link is None else (link if isinstance(link, list) else [link]):
             key = (id(lk), comp)
             enc.seq = self._tx_seq.get(key, 0)
             buf = msg.pack(enc)
             self._tx_seq[key] = (enc.seq + 1) & 0xFF
-            lk.send(buf)
+            if not lost:
+                lk.send(buf)
         mid = msg.get_msgId()
         self.sent[mid] = self.sent.get(mid, 0) + 1
 

@@ -220,3 +220,33 @@ def test_truths_of_every_vehicle_at_one_instant(vehicle_models: Callable[..., Ve
             cc.truths()  # 48 full records do not fit
         with pytest.raises(ControlError, match="fields"):
             cc.request("truths", fields="x")
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_dropped_reply_to_request_message(vehicle_models: Callable[..., VehicleModel],
+                                          mav_factory: Callable[..., MavClient], autopilot: str) -> None:
+    """The test faults ``drop_reply_for`` (the REQUEST_MESSAGE is acknowledged and the message it asked for is
+    not sent, once per count; the next request is answered) and ``drop_sent_for`` (any sending of it)."""
+    sp = vehicle_models(autopilot=autopilot)
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    version = 148  # AUTOPILOT_VERSION
+    with ControlClient(sp.control_port) as cc:
+        assert cc.set_fault(0, drop_reply_for=version, drop_reply_count=1)["drop_reply_for"] == {"148": 1}
+        assert c.command(512, version).result == ACCEPTED
+        assert c.recv("AUTOPILOT_VERSION", 1.0) is None
+        assert cc.truth(0)["faults"]["drop_reply_for"] == {}  # consumed
+        assert c.command(512, version).result == ACCEPTED
+        assert c.recv("AUTOPILOT_VERSION", 2.0) is not None
+        cc.set_fault(0, drop_reply_for=version, drop_reply_count=-1)
+        c.command(512, version)
+        assert c.recv("AUTOPILOT_VERSION", 1.0) is None
+        assert cc.clear_faults(0)["drop_reply_for"] == {}
+        # drop_sent_for: the next sending, whatever sends it (here a reply), is lost; the one after is not
+        assert cc.set_fault(0, drop_sent_for=version, drop_sent_count=1)["drop_sent_for"] == {"148": 1}
+        assert c.command(512, version).result == ACCEPTED
+        assert c.recv("AUTOPILOT_VERSION", 1.0) is None
+        assert c.command(512, version).result == ACCEPTED
+        assert c.recv("AUTOPILOT_VERSION", 2.0) is not None
+        cc.set_fault(0, drop_sent_for=version, drop_sent_count=-1)
+        assert cc.clear_faults(0)["drop_sent_for"] == {}
