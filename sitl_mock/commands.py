@@ -120,9 +120,10 @@ class CommandHandler:
         if cmd == mavlink2.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE:
             if int_param(p[6]) not in (0, 1):
                 return DENIED, None
+            before = v.gimbal.primary
             v.gimbal.configure(sender, p[0], p[1], p[2], p[3])
-            if not ap.pushes_gimbal_manager_status:
-                return ACCEPTED, None  # PX4: at the stream's rate only (0.5 Hz on ONBOARD)
+            if not ap.pushes_gimbal_manager_status or v.gimbal.primary == before:
+                return ACCEPTED, None  # PX4: at the stream's rate only (0.5 Hz on ONBOARD); ArduPilot: on a change
             return ACCEPTED, lambda: io.emit(msgs.gimbal_manager_status(v))
         if cmd == mavlink2.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW:
             if int_param(p[6]) not in (0, 1):

@@ -50,8 +50,9 @@ class Autopilot(ABC):
     gimbal_roll_forced_zero: ClassVar[bool] = False
     #: GIMBAL_MANAGER_SET_PITCHYAW moves only when both angles are given
     pitchyaw_needs_both: ClassVar[bool] = False
-    #: GIMBAL_MANAGER_STATUS goes out at once when the primary control changes (ArduPilot's AP_Mount sends
-    #: it on a configure; PX4 only at the stream's rate: streams/GIMBAL_MANAGER_STATUS.hpp)
+    #: GIMBAL_MANAGER_STATUS goes out at once when a configure changes the primary control (ArduPilot:
+    #: ``AP_Mount_Backend::handle_gimbal_manager_configure``, only if ``prev_control_id != mavlink_control_id``;
+    #: PX4 only at the stream's rate: streams/GIMBAL_MANAGER_STATUS.hpp)
     pushes_gimbal_manager_status: ClassVar[bool] = False
     #: message id -> the rate (Hz) each new link streams it at (interval 0 in SET_MESSAGE_INTERVAL: this rate)
     stream_rates_hz: ClassVar[Mapping[int, float]]

@@ -205,3 +205,28 @@ def test_camera_proxied_by_autopilot(vehicle_models: Callable[..., VehicleModel]
         wait_until(lambda: cc.truth(0)["focal_mm"] == pytest.approx(100.0), 8.0)
     # the camera component itself still answers
     assert a.command(531, 2, 0.0, target_comp=100).result == ACCEPTED
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_gimbal_manager_status_pushed_by_ardupilot_on_a_change_only(
+        vehicle_models: Callable[..., VehicleModel], mav_factory: Callable[..., MavClient], autopilot: str) -> None:
+    """ArduPilot sends GIMBAL_MANAGER_STATUS at once when a configure changes the primary, and not when it
+    leaves it as it was (AP_Mount_Backend::handle_gimbal_manager_configure); PX4 never on a configure, only
+    every 2 s on its stream. Both answer REQUEST_MESSAGE for it."""
+    sp = vehicle_models(autopilot=autopilot)
+    a = mav_factory(sp.ports[0], source_system=245, source_component=190)
+    a.wait_heartbeat()
+
+    def status_after_configure() -> object:
+        a.drain()
+        assert a.command(1001, -2, -2, -1, -1, 0, 0, 0).result == ACCEPTED
+        return a.recv("GIMBAL_MANAGER_STATUS", 0.3, lambda m: m.primary_control_sysid == 245)
+
+    first = status_after_configure()  # a change: pushed by ArduPilot (PX4's stream may happen to fall here)
+    if autopilot == "ardupilot":
+        assert first is not None
+        assert status_after_configure() is None  # already primary: no change, nothing pushed
+    a.drain()
+    assert a.command(512, 281).result == ACCEPTED
+    st = a.recv("GIMBAL_MANAGER_STATUS", 1.0)
+    assert st is not None and (st.primary_control_sysid, st.primary_control_compid) == (245, 190)
