@@ -85,7 +85,7 @@ class CameraClient:
         """Stop listening."""
         self._unsubscribe()
 
-    def discover(self, timeout_s: float = 2.0) -> CameraSpec:
+    def discover(self, timeout_s: float = 5.0) -> CameraSpec:
         """CAMERA_INFORMATION from the camera component, else from the autopilot (proxied camera)."""
         errors = []
         for comp in dict.fromkeys((self.component, 1)):

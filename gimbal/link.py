@@ -39,8 +39,9 @@ class GimbalLink(Protocol):
         """Call ``callback(msg)`` for each message of these types from the target system; returns an unsubscribe."""
         ...
 
-    def request_message(self, name: str, target_component: int | None = None, timeout_s: float = 2.0) -> Any:
-        """MAV_CMD_REQUEST_MESSAGE, and the message from that component; LinkCommandError if none."""
+    def request_message(self, name: str, target_component: int | None = None, timeout_s: float = 5.0) -> Any:
+        """MAV_CMD_REQUEST_MESSAGE, and the message from that component, asked for again while it does not
+        come (a reply can be lost after its ACK) for up to ``timeout_s``; LinkCommandError if none."""
         ...
 
     def command(

@@ -5,7 +5,8 @@ Use (with an open link: any ``gimbal.link.GimbalLink``, e.g. ``companion.vehicle
     g = GimbalManagerClient(link)        # manager at the autopilot (component 1)
     limits = g.discover()                # GIMBAL_MANAGER_INFORMATION -> GimbalLimits (axes, joint limits)
     g.drivable_variables                 # e.g. {"yaw", "pan", "tilt", "focal"}; no roll axis -> no "tilt"
-    g.take_control()                     # MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: us as primary; raises GimbalError
+    g.take_control()                     # MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: us as primary, confirmed by a
+                                         # GIMBAL_MANAGER_STATUS asked for; raises GimbalError
     g.set_target(pan_rad, tilt_rad)      # clamped to the limits; streamed at rate_hz by our own thread
                                          # (rate_hz=None: no thread; call send_once() per control tick)
     g.readback()                         # GimbalReadback from GIMBAL_DEVICE_ATTITUDE_STATUS in paper angles
@@ -46,6 +47,13 @@ FLAG_YAW_LOCK = 16
 FLAG_YAW_IN_VEHICLE_FRAME = 32
 FLAG_YAW_IN_EARTH_FRAME = 64
 YAW_FOLLOW_FLAGS = FLAG_ROLL_LOCK | FLAG_PITCH_LOCK
+#: PX4 streams GIMBAL_MANAGER_STATUS every 2 s on an Onboard link and sends none on a configure; ArduPilot
+#: sends one on a change of control and streams none by default (docs/gimbal.md): control is confirmed by
+#: asking for it, and allowed three such periods
+STATUS_PERIOD_S = 2.0
+CONFIRM_TIMEOUT_S = 3 * STATUS_PERIOD_S
+#: a status that still names the previous primary is asked for again this long after (s)
+STATUS_ASK_AGAIN_S = 0.2
 
 
 def limits_from_information(msg: Any) -> GimbalLimits:
@@ -114,7 +122,7 @@ class GimbalManagerClient:
         self._unsubscribe = link.subscribe(("GIMBAL_MANAGER_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS"), self._on_message)
 
     # ---- discovery and control -------------------------------------------------------------------
-    def discover(self, timeout_s: float = 2.0) -> GimbalLimits:
+    def discover(self, timeout_s: float = 5.0) -> GimbalLimits:
         """Request GIMBAL_MANAGER_INFORMATION; raises GimbalError when there is no manager."""
         try:
             info = self.link.request_message("GIMBAL_MANAGER_INFORMATION", self.component, timeout_s)
@@ -141,27 +149,53 @@ class GimbalManagerClient:
     def _me(self) -> tuple[int, int]:
         return int(self.link.mav.srcSystem), int(self.link.mav.srcComponent)
 
-    def take_control(self, timeout_s: float = 2.0) -> None:
-        """Become primary controller (confirmed by GIMBAL_MANAGER_STATUS) and start streaming."""
+    def take_control(self, timeout_s: float = CONFIRM_TIMEOUT_S) -> None:
+        """Become primary controller and start streaming: MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, then a
+        GIMBAL_MANAGER_STATUS naming us, asked for (MAV_CMD_REQUEST_MESSAGE) until one does or ``timeout_s``
+        (wall s) has passed; a streamed or pushed one counts too. Raises GimbalError."""
         if self.limits is None:
             self.discover()
-        sysid, compid = self._me()
+        me = self._me()
+        deadline = time.monotonic() + timeout_s
         try:
             self.link.command(
                 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
-                (sysid, compid, -1, -1, 0, 0, self.gimbal_device_id),
+                (me[0], me[1], -1, -1, 0, 0, self.gimbal_device_id),
                 self.component,
             )
         except LinkCommandError as exc:
-            raise GimbalError(f"gimbal manager refused control: {exc}") from exc
-        deadline = time.monotonic() + timeout_s
-        while self._primary != (sysid, compid):
-            if time.monotonic() > deadline:
-                raise GimbalError(f"gimbal manager still reports primary {self._primary} after configure")
-            time.sleep(0.05)
+            if exc.result is not None:
+                raise GimbalError(f"gimbal manager refused control: {exc}") from exc
+            # no ACK after every resend: a copy may have got through and only its ACKs were lost
+            log.info("no ACK for the gimbal configure: the gimbal manager's status decides")
+        self._confirm(me, deadline, timeout_s)
         self.lost_to = None
         self._in_control = True
         self._start()
+
+    def _confirm(self, me: tuple[int, int], deadline: float, timeout_s: float) -> None:
+        """Until a GIMBAL_MANAGER_STATUS names ``me`` primary: asked for again while the reply names another
+        (PX4 publishes the new primary at the gimbal's next attitude update) or does not come; only watched
+        for when the manager will not send it on request."""
+        ask = True
+        while self._primary != me:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise GimbalError(f"gimbal manager still reports primary {self._primary} {timeout_s:g} s after "
+                                  "configure")
+            if not ask:
+                time.sleep(min(0.05, remaining))
+                continue
+            try:
+                status = self.link.request_message("GIMBAL_MANAGER_STATUS", self.component, remaining)
+            except LinkCommandError as exc:
+                if exc.result is not None:  # refused on request: its stream (or a push) decides
+                    ask = False
+                    log.info("GIMBAL_MANAGER_STATUS not sent on request (%s): waiting for its stream", exc)
+                continue
+            self._primary = (int(status.primary_control_sysid), int(status.primary_control_compid))
+            if self._primary != me:
+                time.sleep(min(STATUS_ASK_AGAIN_S, max(0.0, deadline - time.monotonic())))
 
     def release(self) -> None:
         """Stop streaming and hand primary control back (only if we still have it)."""

@@ -52,6 +52,7 @@ import asyncio
 import concurrent.futures
 import contextlib
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Collection, Iterable, Sequence
@@ -103,6 +104,9 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_STATE_ACTIVE = 4
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
+#: how long (wall s) ``request_message`` asks for a message by default: under 20 % loss each way about one
+#: request in three goes unanswered, so 5 s of them (one every 0.5 s) all do about four times in 100 000
+REQUEST_MESSAGE_TIMEOUT_S = 5.0
 #: with at least this share of the vehicle's frames lost the link counts as lossy (``VehicleLink.lossy``):
 #: loss is usually alike both ways on a radio or a congested link
 LOSSY_LINK_FRACTION = 0.05
@@ -210,6 +214,8 @@ class VehicleLink:
         self.receive_stamps = False  # datagrams carry the kernel's arrival time (UDP on Linux; rx_stamps)
         self._param_encoding: ParamEncoding | None = None
         self.param_encoding_source = ""  # what decided param_encoding(), for logs and tests
+        #: MAV_CMD_REQUEST_MESSAGEs sent again because the message did not come (``request_message``)
+        self.message_request_resends = 0
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def open(self, timeout_s: float = 10.0, request_streams: bool = True) -> VehicleLink:
@@ -488,21 +494,55 @@ class VehicleLink:
         interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
         self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (self.message_id(name), interval_us), target_component)
 
-    def request_message(self, name: str, target_component: int | None = None, timeout_s: float = 2.0) -> Any:
-        """MAV_CMD_REQUEST_MESSAGE and wait for the message from that component."""
+    def request_message(self, name: str, target_component: int | None = None,
+                        timeout_s: float = REQUEST_MESSAGE_TIMEOUT_S) -> Any:
+        """MAV_CMD_REQUEST_MESSAGE and wait for the message from that component, asking again while it does
+        not come: a reply lost after its ACK is not made good by anyone else (ArduPilot streams none of
+        AUTOPILOT_VERSION, *_INFORMATION, HOME_POSITION, GIMBAL_MANAGER_STATUS by default).
+
+        One request, then another ``command_retry_s`` after each ACK with no message, until ``timeout_s``
+        (wall s) has passed; the command layer resends an unacknowledged one as usual, and a message answering
+        any copy counts. Each request after the first is counted in ``message_request_resends`` and in the
+        link health's ``command_resends``. Raises ``CommandError``: at once when refused (DENIED,
+        UNSUPPORTED...), after the command's tries when nothing at all came from that component (it is not
+        there), else once ``timeout_s`` passed without the message."""
         comp = self.config.autopilot_component if target_component is None else target_component
         target = self._target()
         self._keep((name,))
+        mid = self.message_id(name)
+        retry_s = self.config.command_retry_s
         waiter = self.waiters.register(
             lambda m: m.get_type() == name and m.get_srcSystem() == target and m.get_srcComponent() == comp
         )
+        heard = self.waiters.register(lambda m: m.get_srcSystem() == target and m.get_srcComponent() == comp)
+        deadline = time.monotonic() + timeout_s
+        requests = 0
         try:
-            self.command(MAV_CMD_REQUEST_MESSAGE, (self.message_id(name),), comp)
-            if not waiter.event.wait(timeout_s):
-                raise CommandError(MAV_CMD_REQUEST_MESSAGE, None, f"{name} not received after the ACK")
-            return waiter.message
+            while True:
+                remaining = deadline - time.monotonic()
+                if requests:
+                    self.message_request_resends += 1
+                    self.commands.resends += 1
+                requests += 1
+                acked = True
+                try:  # no more command tries than fit in what is left
+                    self.command(MAV_CMD_REQUEST_MESSAGE, (mid,), comp,
+                                 tries=max(1, min(self.commands.tries, math.ceil(remaining / retry_s))))
+                except CommandError as exc:
+                    if waiter.event.is_set():  # answered: only the ACKs were lost
+                        return waiter.message
+                    if not exc.timed_out or not heard.event.is_set():
+                        raise
+                    acked = False
+                if waiter.event.wait(min(retry_s, max(0.0, deadline - time.monotonic())) if acked else 0.0):
+                    return waiter.message
+                if time.monotonic() >= deadline:
+                    raise CommandError(MAV_CMD_REQUEST_MESSAGE, None,
+                                       f"{name} from component {comp} not received after {requests} request(s) "
+                                       f"in {timeout_s:g} s")
         finally:
             self.waiters.unregister(waiter)
+            self.waiters.unregister(heard)
 
     def request_streams(self) -> None:
         """Ask for the configured telemetry rates (failures are logged, not fatal)."""
@@ -512,7 +552,7 @@ class VehicleLink:
             except (VehicleLinkError, AttributeError) as exc:  # CommandError, or the link closed meanwhile
                 log.warning("stream %s at %g Hz not set: %s", name, hz, exc)
 
-    def request_home(self, timeout_s: float = 2.0) -> bool:
+    def request_home(self, timeout_s: float = REQUEST_MESSAGE_TIMEOUT_S) -> bool:
         """Ask for HOME_POSITION now (MAV_CMD_REQUEST_MESSAGE 242): z needs a home altitude, and ArduPilot
         streams HOME_POSITION in no default group. False, logged, when none came (no home yet: PX4 has none
         without a position fix; it is streamed once there is one)."""
@@ -523,7 +563,7 @@ class VehicleLink:
             log.warning("no HOME_POSITION yet (%s): the drone will not fly until it has a home altitude", exc)
             return False
 
-    def param_encoding(self, timeout_s: float = 1.0) -> ParamEncoding:
+    def param_encoding(self, timeout_s: float = REQUEST_MESSAGE_TIMEOUT_S) -> ParamEncoding:
         """How this autopilot puts integers in PARAM_VALUE (``companion.vehicle.params``), found once.
 
         AUTOPILOT_VERSION's capabilities decide (asked for with MAV_CMD_REQUEST_MESSAGE); if it never comes,

@@ -16,8 +16,6 @@ pytestmark = pytest.mark.timeout(60)
 GIMBAL_MANAGER_STATUS = 281
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 2: waiting for control to be confirmed allows for no "
-                                       "status that comes every 2 s, nor for a lost push")
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_take_control_confirmed_when_statuses_are_lost(vehicle_models: Callable[..., VehicleModel],
                                                        autopilot: str) -> None:
@@ -31,6 +29,14 @@ def test_take_control_confirmed_when_statuses_are_lost(vehicle_models: Callable[
         try:
             g.take_control()
             assert g.in_control
-            assert tuple(cc.truth(0)["gimbal_primary"]) == (link.mav.srcSystem, link.mav.srcComponent)
+            me = (link.mav.srcSystem, link.mav.srcComponent)
+            assert tuple(cc.truth(0)["gimbal_primary"]) == me
+            assert cc.truth(0)["faults"]["drop_sent_for"] == {}  # both were lost
+            # taken again while still primary (a restarted client): ArduPilot pushes nothing, since control
+            # did not change, and PX4 never does
+            again = GimbalManagerClient(link, rate_hz=None)
+            again.limits = g.limits
+            again.take_control()
+            assert again.in_control
         finally:
             g.close()

@@ -24,7 +24,6 @@ DISCOVERY_IDS = {"AUTOPILOT_VERSION": 148, "GIMBAL_MANAGER_INFORMATION": 280, "C
                  "HOME_POSITION": 242}
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 2: a REQUEST_MESSAGE whose reply never came is not retried")
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_discovery_survives_each_reply_lost_once(vehicle_models: Callable[..., VehicleModel], autopilot: str) -> None:
     vm = vehicle_models(autopilot=autopilot)
@@ -43,13 +42,14 @@ def test_discovery_survives_each_reply_lost_once(vehicle_models: Callable[..., V
             want = {"pan", "focal"} | ({"tilt"} if autopilot == "px4" else set())
             assert want <= app.core.drivable, app.core.drivable
             assert link.state().home_known
-            assert link.message_request_resends >= len(DISCOVERY_IDS)  # one per lost reply, at least
+            # one request again per lost reply (HOME_POSITION's may be made good by its stream, which the
+            # companion asks for just before)
+            assert link.message_request_resends >= len(DISCOVERY_IDS) - 1
             assert link.health().command_resends >= link.message_request_resends  # counted in the link health
         finally:
             app._shutdown()
 
 
-@pytest.mark.xfail(strict=True, reason="issue 21 item 2: under 20 % loss a REQUEST_MESSAGE's lost reply fails discovery")
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_discovery_steps_under_20_percent_loss(vehicle_models: Callable[..., VehicleModel], autopilot: str) -> None:
     """Every discovery request, 20 times over, under 20 % loss each way: 80 requests. Today about one in twelve
