@@ -451,7 +451,11 @@ class VehicleLink:
         limit, last = self._silence_limit_s, self._last_autopilot_frame_s
         if self._silenced:
             return True
-        if limit is None or last is None or not self._in_control or time.monotonic() - last <= limit:
+        if limit is None or last is None or not self._in_control or self._receiver is None:
+            return False
+        # silent only if a read of the socket that ended ``limit`` after the last frame found nothing: a
+        # receiver starved of CPU has not looked, and the frames may be waiting in the socket
+        if self._receiver.last_read_s - last <= limit:
             return False
         self._silenced = True
         log.warning("nothing from the autopilot for %.2f s: setpoints stop, so that its failsafe is not ended "

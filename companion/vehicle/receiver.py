@@ -117,6 +117,11 @@ class Receiver:
             if self._wake_w >= 0:
                 os.write(self._wake_w, b"\0")
 
+    @property
+    def last_read_s(self) -> float:
+        """``time.monotonic()`` when the last read of the socket ended (-inf before the first)."""
+        return self._last_read_s
+
     def settle(self, timeout_s: float = 0.05) -> bool:
         """Wait until everything queued now has been handled (True), or ``timeout_s`` wall s (False)."""
         thread = self._thread

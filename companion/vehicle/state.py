@@ -136,7 +136,7 @@ class LinkHealth:
     unsigned_rejected: int = 0
     send_errors: int = 0
     loss_fraction: float = 0.0  # of the target's frames, from sequence-number gaps over the last window
-    command_resends: int = 0  # COMMAND_LONG tries after the first (an ACK late or lost), and REQUEST_MESSAGEs asked again
+    command_resends: int = 0  # COMMAND_LONG tries after the first (ACK late or lost), REQUEST_MESSAGEs asked again
     stream_rerequests: int = 0  # streams asked for again because they arrived short of their rate
     stream_rates_hz: dict[str, float] = field(default_factory=dict)  # the watched streams, loss-corrected, wall
 

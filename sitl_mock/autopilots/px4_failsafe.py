@@ -57,35 +57,40 @@ class ActionOptions:
     clears_with_condition: bool = True
 
 
+_NONE = ActionOptions(Action.NONE)
+_NAV_DLL_OR_RCL = {
+    1: ActionOptions(Action.HOLD),
+    2: ActionOptions(Action.RTL, clears_with_condition=False),
+    3: ActionOptions(Action.LAND, clears_with_condition=False),
+    5: ActionOptions(Action.TERMINATE, "never", False),
+    6: ActionOptions(Action.DISARM, "never"),
+}
+_GF = {
+    1: ActionOptions(Action.WARN),
+    2: ActionOptions(Action.HOLD),
+    3: ActionOptions(Action.RTL, clears_with_condition=False),
+    4: ActionOptions(Action.TERMINATE, "never", False),
+    5: ActionOptions(Action.LAND, clears_with_condition=False),
+}
+_OFFBOARD_LOSS = {value: ActionOptions(action, "never" if action in MOTORS_OFF else "always") for value, action in {
+    0: Action.FALLBACK_POSCTRL, 1: Action.FALLBACK_ALTCTRL, 2: Action.FALLBACK_STAB, 3: Action.RTL,
+    4: Action.LAND, 5: Action.HOLD, 6: Action.TERMINATE, 7: Action.DISARM}.items()}
+
+
 def from_nav_dll_or_rcl_act(value: int) -> ActionOptions:
     """failsafe.cpp ``fromNavDllOrRclActParam`` (v1.15: Land also waits for a mode change)."""
-    return {
-        1: ActionOptions(Action.HOLD),
-        2: ActionOptions(Action.RTL, clears_with_condition=False),
-        3: ActionOptions(Action.LAND, clears_with_condition=False),
-        5: ActionOptions(Action.TERMINATE, "never", False),
-        6: ActionOptions(Action.DISARM, "never"),
-    }.get(value, ActionOptions(Action.NONE))
+    return _NAV_DLL_OR_RCL.get(value, _NONE)
 
 
 def from_gf_act(value: int) -> ActionOptions:
     """failsafe.cpp ``fromGfActParam``."""
-    return {
-        1: ActionOptions(Action.WARN),
-        2: ActionOptions(Action.HOLD),
-        3: ActionOptions(Action.RTL, clears_with_condition=False),
-        4: ActionOptions(Action.TERMINATE, "never", False),
-        5: ActionOptions(Action.LAND, clears_with_condition=False),
-    }.get(value, ActionOptions(Action.NONE))
+    return _GF.get(value, _NONE)
 
 
 def from_offboard_loss_act(value: int) -> ActionOptions:
     """failsafe.cpp ``fromOffboardLossActParam``: a mode fallback, taken over "always", never delayed;
     an undefined value falls back to Position."""
-    action = {0: Action.FALLBACK_POSCTRL, 1: Action.FALLBACK_ALTCTRL, 2: Action.FALLBACK_STAB, 3: Action.RTL,
-              4: Action.LAND, 5: Action.HOLD, 6: Action.TERMINATE, 7: Action.DISARM}.get(value,
-                                                                                       Action.FALLBACK_POSCTRL)
-    return ActionOptions(action, "never" if action in MOTORS_OFF else "always")
+    return _OFFBOARD_LOSS.get(value, _OFFBOARD_LOSS[0])
 
 
 @dataclass

@@ -72,7 +72,7 @@ def test_ardupilot_link_blackout_stops_in_guided_and_the_companion_resumes_by_it
         return bool(paused and back and back[-1]["t"] > paused[-1]["t"])
 
     wait_until(resumed, 20.0, 0.2, message="drone 2 resumed after the blackout")
-    assert fs.mode(2) == "coverage"
+    wait_until(lambda: fs.mode(2) == "coverage", 5.0, 0.2)  # its next status (published once a second)
     reasons = [e["detail"] for e in events(run, 2, "paused")[n_paused:]]
     assert any(r in ("telemetry stale", "autopilot link lost") for r in reasons), reasons
     states = [e["detail"] for e in events(run, 2, "state") if e["t"] > 0]

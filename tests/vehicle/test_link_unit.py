@@ -71,6 +71,13 @@ def test_setpoints_stop_after_a_silence_of_the_autopilot_until_the_next_take_con
     sent: list[object] = []
     link.send = lambda *a: sent.append(a)  # type: ignore[method-assign]
     link.target_system, link._in_control = 1, True
+
+    class Receiver:  # the socket was last read just now
+        @property
+        def last_read_s(self) -> float:
+            return time.monotonic()
+
+    link._receiver = Receiver()  # type: ignore[assignment]
     link.stop_streaming_after_silence(0.2)
     link._last_autopilot_frame_s = time.monotonic()
     link._send_position_target(ned_velocity_fields(ZERO_COMMAND))
@@ -86,3 +93,25 @@ def test_setpoints_stop_after_a_silence_of_the_autopilot_until_the_next_take_con
     link._last_autopilot_frame_s = time.monotonic() - 10.0
     link._send_position_target(ned_velocity_fields(ZERO_COMMAND))
     assert len(sent) == 2
+
+
+def test_a_receiver_starved_of_cpu_is_no_silence_of_the_autopilot() -> None:
+    """The frames may be waiting in the socket: silence counts only once a read has found nothing."""
+    from companion.vehicle.setpoints import ZERO_COMMAND, ned_velocity_fields
+
+    link = make()
+    sent: list[object] = []
+    link.send = lambda *a: sent.append(a)  # type: ignore[method-assign]
+    link.target_system, link._in_control = 1, True
+    last_read = time.monotonic() - 1.0
+
+    class Receiver:  # starved: it last read the socket a second ago
+        @property
+        def last_read_s(self) -> float:
+            return last_read
+
+    link._receiver = Receiver()  # type: ignore[assignment]
+    link.stop_streaming_after_silence(0.2)
+    link._last_autopilot_frame_s = last_read - 0.01  # the last frame it read came just before that read
+    link._send_position_target(ned_velocity_fields(ZERO_COMMAND))
+    assert len(sent) == 1 and not link.streaming_stopped_by_silence

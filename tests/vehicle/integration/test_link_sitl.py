@@ -47,6 +47,25 @@ def test_connect_state_failsafe_and_commands(autopilot: str) -> None:
 
 
 @pytest.mark.timeout(60)
+def test_the_start_up_check_reads_the_rc_data_link_and_battery_failsafes_from_the_vehicle() -> None:
+    """docs/safety.md's table, on parameters read from the running vehicle (issue 21 item 1): PX4's RC-loss
+    Disarm is refused unless RC loss cannot fire in OFFBOARD; ArduPilot's defaults warn that the GCS failsafe
+    is off and name the battery failsafe that is then the last line, and that FS_THR_ENABLE needs a
+    transmitter."""
+    with start_vehicle_model("px4", params={"NAV_RCL_ACT": 6}) as sitl, open_link(sitl) as link, \
+            ControlClient(sitl.control_port) as ctl:
+        with pytest.raises(FailsafeConfigError, match="NAV_RCL_ACT = 6"):
+            link.check_failsafe()
+        ctl.set_param(0, "COM_RCL_EXCEPT", 4)  # RC loss ignored in OFFBOARD
+        assert not link.check_failsafe().refused
+    with start_vehicle_model("ardupilot", params={"FS_THR_ENABLE": 1}) as sitl, open_link(sitl) as link:
+        report = link.check_failsafe()
+        warned = {f.param: f for f in report.warnings}
+        assert "BATT_FS_LOW_ACT = 0 (a warning only)" in warned["FS_GCS_ENABLE"].text
+        assert "RC not found" in warned["FS_THR_ENABLE"].text and not report.refused
+
+
+@pytest.mark.timeout(60)
 @pytest.mark.parametrize("autopilot", FLAVOURS)
 def test_telemetry_nothing_reads_is_turned_off_on_the_link(autopilot: str) -> None:
     """LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED are streamed by default and read by nothing: the
