@@ -192,3 +192,57 @@ def test_instances_ports_gcs_link_truth_and_sigterm(tmp_path: Path) -> None:
     records = [json.loads(line) for line in truth.read_text().splitlines()]
     assert {r["instance"] for r in records} == {0, 1, 2}
     assert all(r["z"] == 0.0 for r in records)
+
+
+def test_px4_data_link_loss_holds_com_fail_act_t_then_returns_and_offboard_loss_is_not_delayed(
+        vehicle_models: Callable[..., VehicleModel], mav_factory: Callable[..., MavClient]) -> None:
+    """PX4's failsafe framework (issue 21 item 8, docs/safety.md): with NAV_DLL_ACT = 2 a lost ground station
+    (MAV_TYPE_GCS heartbeats) gives Hold for COM_FAIL_ACT_T, at system_status CRITICAL, then Return; the
+    offboard-loss fallback acts COM_OF_LOSS_T after the last setpoint, with no such delay."""
+    import threading
+
+    speed = 5.0
+    sp = vehicle_models(autopilot="px4", extra=["--speed", f"{speed:g}", "--param", "NAV_DLL_ACT=2",
+                                                "--param", "COM_OBL_RC_ACT=5"])
+    c = mav_factory(sp.ports[0])
+    c.wait_heartbeat()
+    stop = threading.Event()
+
+    def ground_station() -> None:
+        while not stop.wait(0.1):  # 2 Hz in sim time: within COM_DL_LOSS_T (10 s) by far
+            with c.send_lock:
+                c.mav.heartbeat_send(6, 8, 0, 0, 0)
+
+    gcs = threading.Thread(target=ground_station, daemon=True)
+    gcs.start()
+    try:
+        with ControlClient(sp.control_port) as cc:
+            time.sleep(0.3)
+            _airborne(c, cc, "px4", 4.0)
+            with c.stream(0, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0):
+                time.sleep(0.2)
+                assert c.command(176, 129, 6, 0).result == ACCEPTED  # OFFBOARD
+                wait_until(lambda: cc.truth(0)["mode"] == "OFFBOARD", 3.0)
+                stop.set()  # the ground station goes
+                gcs.join(timeout=2.0)
+                t_lost = cc.truth(0)["t"]
+                tr = wait_until(lambda: (t := cc.truth(0))["mode"] != "OFFBOARD" and t, 20.0 / speed + 3.0, 0.02)
+                assert tr["mode"] == "AUTO.LOITER" and tr["failsafe"] == "data link lost", tr
+                assert tr["system_status"] == 5 and 9.0 < tr["t"] - t_lost < 13.0, tr  # CRITICAL after COM_DL_LOSS_T
+                tr = wait_until(lambda: (t := cc.truth(0))["mode"] == "AUTO.RTL" and t, 10.0 / speed + 3.0, 0.02)
+                assert 4.0 < tr["mode_since"] - (t_lost + 10.0) < 7.5, tr  # COM_FAIL_ACT_T = 5 s of Hold first
+        # offboard loss on a fresh vehicle: no Hold first, COM_OF_LOSS_T after the last setpoint
+        sp2 = vehicle_models(autopilot="px4", extra=["--speed", f"{speed:g}", "--param", "COM_OBL_RC_ACT=4"])
+        c2 = mav_factory(sp2.ports[0])
+        c2.wait_heartbeat()
+        with ControlClient(sp2.control_port) as cc2:
+            _airborne(c2, cc2, "px4", 4.0)
+            with c2.stream(0, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0):
+                time.sleep(0.2)
+                assert c2.command(176, 129, 6, 0).result == ACCEPTED
+                wait_until(lambda: cc2.truth(0)["mode"] == "OFFBOARD", 3.0)
+            tr = wait_until(lambda: (t := cc2.truth(0))["mode"] != "OFFBOARD" and t, 5.0, 0.02)
+            assert tr["mode"] == "AUTO.LAND" and tr["failsafe"] == "offboard lost", tr
+            assert tr["mode_since"] - tr["last_setpoint_t"] < 1.5  # COM_OF_LOSS_T = 1 s, no COM_FAIL_ACT_T
+    finally:
+        stop.set()
