@@ -136,13 +136,12 @@ class ControlServer(asyncio.DatagramProtocol):
                 raise ValueError(f"unknown mode {req['mode']!r} for {v.cfg.autopilot}")
             return {"result": v.request_mode(name, pilot=True), "mode": v.mode}
         if op == "set_rc":  # a pilot's transmitter switched on or off, or its throttle stick moved
+            throttle = float(req.get("throttle", v.rc_throttle))
+            if not 0.0 <= throttle <= 1.0:  # checked before anything changes
+                raise ValueError(f"set_rc: throttle must be 0..1, got {req['throttle']!r}")
             if "present" in req:
                 v.rc_present = bool(req["present"])
-            if "throttle" in req:
-                throttle = float(req["throttle"])
-                if not 0.0 <= throttle <= 1.0:
-                    raise ValueError("throttle must be 0..1")
-                v.rc_throttle = throttle
+            v.rc_throttle = throttle
             return {"present": v.rc_present, "throttle": v.rc_throttle}
         if op == "set_param":
             v.set_param(str(req["name"]), float(req["value"]))

@@ -246,3 +246,15 @@ def test_px4_data_link_loss_holds_com_fail_act_t_then_returns_and_offboard_loss_
             assert tr["mode_since"] - tr["last_setpoint_t"] < 1.5  # COM_OF_LOSS_T = 1 s, no COM_FAIL_ACT_T
     finally:
         stop.set()
+
+
+def test_a_bad_transmitter_request_is_refused_whole(vehicle_models: Callable[..., VehicleModel]) -> None:
+    from sitl_mock.control import ControlError
+
+    sp = vehicle_models(autopilot="ardupilot")
+    with ControlClient(sp.control_port) as cc:
+        with pytest.raises(ControlError, match=r"throttle must be 0\.\.1"):
+            cc.set_rc(0, present=True, throttle=1.5)
+        tr = cc.truth(0)
+        assert tr["rc_present"] is False and tr["rc_throttle"] == 0.5  # nothing applied
+        assert cc.set_rc(0, present=True, throttle=0.1) == {"present": True, "throttle": 0.1}

@@ -111,9 +111,13 @@ def test_px4_applies_a_param_set_only_with_the_parameters_own_type() -> None:
 
     with start_vehicle_model("px4") as sitl, open_link(sitl) as link:
         def param_set(value: float, param_type: int) -> object:
-            link.send("param_set_send", 1, 1, b"COM_OBL_RC_ACT", value, param_type)
-            return link.wait_message(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT",
-                                     1.0)
+            # the waiter first: the answer may be read before a wait that starts after the send
+            waiter = link.waiters.register(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT")
+            try:
+                link.send("param_set_send", 1, 1, b"COM_OBL_RC_ACT", value, param_type)
+                return waiter.message if waiter.event.wait(1.0) else None
+            finally:
+                link.waiters.unregister(waiter)
 
         assert param_set(5.0, REAL32) is None  # a float for an int32: dropped
         assert link.read_params(["COM_OBL_RC_ACT"])["COM_OBL_RC_ACT"] == 0
