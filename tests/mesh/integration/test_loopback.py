@@ -78,8 +78,9 @@ def test_restart_accepted_replay_and_invalid_dropped(router: str) -> None:
         raw.put(k5, msgpack.packb(nan))
         raw.put(k5, encode(state(5, boot_id=222, seq=10, t=t + 60)))  # from the future
         raw.put(k5, encode(state(5, boot_id=222, seq=2, t=t + 0.03)))  # marker: last, valid
-        wait_until(lambda: (n := node.neighbours.get(5, node.now())) and n.state.seq == 2, 5, 0.02,
-                   message=lambda: node.drops.snapshot())
+        # the marker (boot 222, seq 2), not boot 111's seq 2 on its way to seq 3: a drain may come in between
+        wait_until(lambda: (n := node.neighbours.get(5, node.now())) and (n.state.boot_id, n.state.seq) == (222, 2),
+                   5, 0.02, message=lambda: node.drops.snapshot())
         n = node.neighbours.get(5, node.now())
         assert n is not None and n.state.boot_id == 222
         assert node.drops.snapshot() == {"replay": 1, "old_boot": 1, "key_mismatch": 1, "malformed": 1,

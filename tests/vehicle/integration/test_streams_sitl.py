@@ -91,6 +91,7 @@ def test_px4_shared_instance_streams_are_never_turned_off_or_lowered() -> None:
                 assert seen.get("GLOBAL_POSITION_INT", 0.0) > 30.0, seen
                 # what it needs and PX4 sends too slowly is raised, for both
                 assert seen.get("GIMBAL_DEVICE_ATTITUDE_STATUS", 0.0) > 7.0, seen
-                assert link.health().message_rates_hz.get("GLOBAL_POSITION_INT", 0.0) > 30.0
+                # and the companion gets PX4's 50 Hz (a whole 2 s window of it)
+                wait_until(lambda: link.health().message_rates_hz.get("GLOBAL_POSITION_INT", 0.0) > 30.0, 5.0)
         finally:
             gcs.close()
